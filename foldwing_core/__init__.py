@@ -1,0 +1,23 @@
+"""foldwing_core — exact aeroelastic eigenvalues of a two-segment folding wing.
+
+A pure library (numpy, scipy) implementing Liska & Dowell, AIAA J. 47(10), 2009,
+with the printed typos corrected (docs/model.md).  Public API::
+
+    from foldwing_core import presets, natural_frequencies, eigenvalues, loci, \
+        flutter, mode_shape, flutter_boundary
+"""
+__version__ = "0.1.0"
+
+from . import presets
+from .aero import MODELS, theodorsen
+from .envelope import FlutterBoundary, flutter_boundary
+from .flutter import FlutterResult, Interval, divergence_speed, flutter
+from .loci import Loci, loci
+from .modes import ModeShape, mode_shape
+from .params import Wing, from_plate
+from .solve import SolverError, eigenvalues, natural_frequencies
+
+__all__ = ["presets", "MODELS", "theodorsen", "Wing", "from_plate", "natural_frequencies",
+           "eigenvalues", "loci", "Loci", "flutter", "FlutterResult", "Interval",
+           "divergence_speed", "mode_shape", "ModeShape", "flutter_boundary",
+           "FlutterBoundary", "SolverError", "__version__"]

@@ -1,0 +1,76 @@
+"""Strip-theory aerodynamics in the Laplace domain (docs/model.md §3).
+
+For a section with twist A and plunge B (h positive down) varying as e^{ηt},
+the lift L (up) and moment M (nose up, about the elastic axis) per unit span are
+
+    L = L_A(η) A + L_B(η) B,        M = M_A(η) A + M_B(η) B.
+
+This module returns the four coefficients for each model; `spatial` turns them
+into the γ's of Eq. 19.  Everything is vectorised over arrays of η (rad/s).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import kve
+
+__all__ = ["MODELS", "check_model", "theodorsen", "load_coefficients"]
+
+MODELS = ("steady", "quasi_steady", "unsteady")
+
+
+def check_model(aero: str) -> str:
+    """Return ``aero`` if it names a model, else raise ValueError listing them."""
+    if aero not in MODELS:
+        raise ValueError(f"aero = {aero!r} is unknown; allowed: {', '.join(MODELS)}")
+    return aero
+
+
+def theodorsen(eta_bar) -> np.ndarray:
+    """Generalised Theodorsen function D(η̄) = K1/(K0 + K1) (Eq. 7).
+
+    Uses exponentially scaled Bessel functions (the factor e^{η̄} cancels), so
+    it neither under- nor overflows for |η̄| → ∞, where D → 1/2.  D(0) = 1 is the
+    limit η̄ → 0 (K1 ~ 1/η̄ dominates).  On the branch cut (η̄ real < 0) the value
+    returned is the limit from the upper half-plane (scipy's principal branch);
+    the solver works in Im η ≥ 0 and never relies on the cut.
+    """
+    z = np.asarray(eta_bar, dtype=complex)
+    out = np.ones_like(z)
+    nz = z != 0
+    k0 = kve(0, z[nz])
+    k1 = kve(1, z[nz])
+    out[nz] = k1 / (k0 + k1)
+    return out
+
+
+def load_coefficients(aero: str, eta, U: float, c: float, a: float, rho: float):
+    """(L_A, L_B, M_A, M_B) of the model ``aero`` at η (rad/s), U∞ (m/s).
+
+    Units: L_A N/m per rad, L_B N/m per m, M_A N·m/m per rad, M_B N·m/m per m.
+
+    * steady (Eqs. 5, 6 — Eq. 6 corrected by a factor π, model.md §3.1):
+      L = πρcU²α, M = ½πρc²U²(½+a)α.
+    * quasi-steady (Appendix B's definition): α → α + ḣ/U in the steady loads.
+    * unsteady (Eqs. 9, 10) with C replaced by D(ηc/2U), including the
+      non-circulatory (apparent-mass) terms.
+    """
+    check_model(aero)
+    eta = np.asarray(eta, dtype=complex)
+    zero = np.zeros_like(eta)
+    q_l = np.pi * rho * c * U            # πρcU
+    q_m = 0.5 * np.pi * rho * c * c * U * (0.5 + a)    # ½πρc²U(½+a)
+    if aero == "steady":
+        return zero + q_l * U, zero, zero + q_m * U, zero
+    if aero == "quasi_steady":
+        return zero + q_l * U, q_l * eta, zero + q_m * U, q_m * eta
+    # unsteady: w_3/4 = ḣ + Uα + (c/2)(½-a)α̇ is the downwash the circulation sees
+    D = theodorsen(eta * c / (2.0 * U)) if U > 0 else np.full_like(eta, 0.5)
+    e2 = eta * eta
+    circ_A = U + 0.5 * c * (0.5 - a) * eta        # coefficient of A in w_3/4
+    L_A = -np.pi / 8 * rho * c ** 3 * a * e2 + np.pi / 4 * rho * c * c * U * eta \
+        + q_l * D * circ_A
+    L_B = np.pi / 4 * rho * c * c * e2 + q_l * D * eta
+    M_A = -np.pi / 16 * rho * c ** 4 * (0.125 + a * a) * e2 \
+        - np.pi / 8 * rho * c ** 3 * U * (0.5 - a) * eta + q_m * D * circ_A
+    M_B = np.pi / 8 * rho * c ** 3 * a * e2 + q_m * D * eta
+    return L_A, L_B, M_A, M_B

@@ -1,0 +1,234 @@
+"""Flutter and divergence speeds from the tracked loci (docs/model.md §7).
+
+Definitions
+-----------
+* **Flutter speed** — the lowest U∞ at which one of the ``n_modes`` modes
+  tracked from still air crosses from Re η ≤ 0 to Re η > 0 with Im η > 0.
+  For the undamped steady model the roots sit on the imaginary axis until two
+  of them coalesce, so there the flutter speed is the onset of coalescence.
+* **Divergence speed** — the lowest U∞ at which η = 0 is a root, i.e.
+  F(0; U) = 0 (the static aeroelastic problem, the same for all three models
+  because every model reduces to the steady loads at η = 0; D(0) = 1).
+* A mode with Re η > 0 already at the first speed above 0 is *unstable from
+  U = 0+* (the quasi-steady model, which lacks pitch-rate damping, has such
+  modes at some fold angles); it is reported in ``unstable_from_zero`` and is
+  not the flutter speed.
+
+Crossings found on the speed grid are refined to 1e-6 relative in U: Brent's
+method on Re η(U) where it changes sign, bisection on "Re η > 0" where the
+mode leaves the imaginary axis (steady coalescence).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .aero import check_model
+from .boundary import characteristic_tm
+from .loci import Loci, loci
+from .params import Wing
+from .solve import _check_n, refine
+
+__all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed"]
+
+#: |Re η| ≤ NEUTRAL·|η| counts as neutral (the steady model's roots are on the
+#: axis to ~1e-15 relative; genuine growth rates near onset are ≥ 1e-4 relative).
+NEUTRAL = 1e-9
+RTOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Interval:
+    """Mode ``mode`` is unstable for ``onset`` < U∞ < ``end`` (m/s; end None = beyond u_max)."""
+    mode: int
+    onset: float
+    end: float | None
+    frequency_onset: float            # Hz at onset
+
+
+@dataclass(frozen=True)
+class FlutterResult:
+    """Result of :func:`flutter`.
+
+    Attributes
+    ----------
+    kind : {"flutter", "divergence", "none"}
+        The first instability reached as U∞ grows from 0 (up to ``u_max``).
+    speed : float
+        Its speed, m/s (nan for "none").
+    frequency : float
+        Im η / 2π at that speed, Hz (0 for divergence, nan for "none").
+    mode : int | None
+        Index of the still-air mode (0 = lowest) that goes unstable.
+    eta : complex
+        The eigenvalue at that speed, rad/s.
+    flutter_speed, divergence_speed : float
+        Each on its own (nan where none below ``u_max``).
+    intervals : list[Interval]
+        Every unstable interval of every tracked mode, in order of onset.
+    unstable_from_zero : list[int]
+        Modes unstable from U = 0+ (not counted as flutter).
+    converged : bool
+        Every tracked eigenvalue and every refinement converged.
+    flag : str
+        "ok" or what went wrong.
+    loci : Loci
+        The tracked loci on the coarse grid.
+    """
+    kind: str
+    speed: float
+    frequency: float
+    mode: int | None
+    eta: complex
+    flutter_speed: float
+    divergence_speed: float
+    intervals: list = field(default_factory=list)
+    unstable_from_zero: list = field(default_factory=list)
+    converged: bool = True
+    flag: str = "ok"
+    loci: Loci | None = None
+    aero: str = ""
+
+
+def _state(eta, aero):
+    """+1 unstable, -1 stable, 0 neutral per eigenvalue.
+
+    The steady model's F is a function of η², so its roots come in pairs ±η̄:
+    a root off the imaginary axis on either side means a growing pair.
+    """
+    re = np.abs(eta.real) if aero == "steady" else eta.real
+    tol = NEUTRAL * np.abs(eta)
+    return np.where(re > tol, 1, np.where(re < -tol, -1, 0))
+
+
+def divergence_speed(wing: Wing, u_max: float, n_scan: int = 400) -> float:
+    """Lowest U∞ ≤ u_max (m/s) with F(0; U) = 0, refined to 1e-12 relative; nan if none."""
+    us = np.linspace(0.0, u_max, n_scan + 1)[1:]
+    f = np.array([characteristic_tm(wing, "steady", 0.0, u)[0] for u in us])
+    s = np.cos(f.imag)
+    s0 = math.cos(characteristic_tm(wing, "steady", 0.0, 0.0)[0].imag)
+    s = np.concatenate([[s0], s])
+    us = np.concatenate([[0.0], us])
+    idx = np.nonzero(np.sign(s[:-1]) * np.sign(s[1:]) < 0)[0]
+    if len(idx) == 0:
+        return float("nan")
+    i = idx[0]
+
+    def g(u):
+        v = characteristic_tm(wing, "steady", 0.0, u)[0]
+        return math.cos(v.imag) * math.exp(max(min(v.real - f[max(i - 1, 0)].real, 600), -600))
+    return brentq(g, us[i], us[i + 1], xtol=1e-12 * us[i + 1], rtol=1e-14)
+
+
+def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool):
+    """Speed in (Ua, Ub) where a mode changes stability, to RTOL; and η there."""
+    def eta_at(U, starts_extra=False):
+        t = (U - Ua) / (Ub - Ua)
+        start = ea + t * (eb - ea)
+        starts = [start]
+        if starts_extra:      # near a coalescence, look on both sides of the axis
+            off = abs(eb.real - ea.real) + 1e-3 * abs(eb)
+            starts += [complex(off, start.imag), complex(-off, start.imag)]
+        best = None
+        for s0 in starts:
+            r = refine(wing, aero, U, s0)
+            e = r.eta if r.eta.imag >= 0 else r.eta.conjugate()
+            if best is None or (r.converged and _state(np.array([e]), aero)[0] == 1):
+                best = (e, r.converged)
+                if _state(np.array([e]), aero)[0] == 1:
+                    break
+        return best
+
+    conv = True
+    lo, hi = Ua, Ub
+    clean = (ea.real < -NEUTRAL * abs(ea)) if rising else (ea.real > NEUTRAL * abs(ea))
+    if clean and aero != "steady":
+        def g(U):
+            nonlocal conv
+            e, c = eta_at(U)
+            conv &= c
+            return e.real
+        try:
+            U = brentq(g, lo, hi, xtol=RTOL * 0.1 * hi, rtol=1e-12)
+            e, c = eta_at(U)
+            return U, e, conv and c
+        except ValueError:
+            pass                                        # not a clean sign change: bisect
+    while hi - lo > RTOL * 0.1 * hi:
+        mid = 0.5 * (lo + hi)
+        e, c = eta_at(mid, starts_extra=True)
+        conv &= c
+        if (_state(np.array([e]), aero)[0] == 1) == rising:
+            hi = mid
+        else:
+            lo = mid
+    U = hi if rising else lo
+    e, c = eta_at(U, starts_extra=True)
+    return U, e, conv and c
+
+
+def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
+            du: float | None = None) -> FlutterResult:
+    """Flutter or divergence speed of ``wing`` with model ``aero`` up to ``u_max`` m/s.
+
+    The first ``n_modes`` still-air modes are tracked on a grid of spacing
+    ``du`` (default u_max/100) and every change of stability is refined.
+    See the module docstring for the definitions.
+    """
+    check_model(aero)
+    n_modes = _check_n(n_modes)
+    try:
+        u_max = float(u_max)
+    except (TypeError, ValueError):
+        raise ValueError(f"u_max = {u_max!r} is not a number; allowed range (0, inf) m/s") from None
+    if not (math.isfinite(u_max) and u_max > 0):
+        raise ValueError(f"u_max = {u_max!r} is out of range; allowed range (0, inf) m/s")
+    du = u_max / 100 if du is None else float(du)
+    if not (math.isfinite(du) and 0 < du <= u_max):
+        raise ValueError(f"du = {du!r} is out of range; allowed range (0, u_max] m/s")
+    speeds = np.linspace(0.0, u_max, int(math.ceil(u_max / du)) + 1)
+    lc = loci(wing, aero, speeds, n_modes)
+    eta = lc.eta
+    ok = bool(lc.converged.all())
+    intervals, from_zero = [], []
+    for k in range(n_modes):
+        st = _state(eta[:, k], aero)
+        onset = None
+        if st[1] == 1:
+            from_zero.append(k)
+            onset = (0.0, eta[0, k])
+        for i in range(1, len(speeds)):
+            if st[i] == 1 and st[i - 1] != 1 and i > 1:
+                U, e, c = _refine_crossing(wing, aero, speeds[i - 1], eta[i - 1, k],
+                                           speeds[i], eta[i, k], rising=True)
+                ok &= c
+                onset = (U, e)
+            elif st[i] != 1 and st[i - 1] == 1 and onset is not None:
+                U, _, c = _refine_crossing(wing, aero, speeds[i - 1], eta[i - 1, k],
+                                           speeds[i], eta[i, k], rising=False)
+                ok &= c
+                intervals.append(Interval(k, onset[0], U, onset[1].imag / (2 * math.pi)))
+                onset = None
+        if onset is not None:
+            intervals.append(Interval(k, onset[0], None, onset[1].imag / (2 * math.pi)))
+    intervals.sort(key=lambda iv: iv.onset)
+    # a growing real root (static, through η = 0) is divergence, not flutter
+    flutter_ivs = [iv for iv in intervals if iv.frequency_onset > 0
+                   and not (iv.onset == 0.0 and iv.mode in from_zero)]
+    U_D = divergence_speed(wing, u_max)
+    U_F = flutter_ivs[0].onset if flutter_ivs else float("nan")
+    flag = "ok" if ok else "some eigenvalues did not converge; see loci.converged"
+    common = dict(flutter_speed=U_F, divergence_speed=U_D, intervals=intervals,
+                  unstable_from_zero=from_zero, converged=ok, flag=flag, loci=lc, aero=aero)
+    if flutter_ivs and not (U_D < U_F):
+        iv = flutter_ivs[0]
+        i = int(np.searchsorted(speeds, iv.onset))
+        e = refine(wing, aero, iv.onset, eta[min(i, len(speeds) - 1), iv.mode]).eta
+        e = e if e.imag >= 0 else e.conjugate()
+        return FlutterResult("flutter", iv.onset, e.imag / (2 * math.pi), iv.mode, e, **common)
+    if math.isfinite(U_D):
+        return FlutterResult("divergence", U_D, 0.0, None, 0j, **common)
+    return FlutterResult("none", float("nan"), float("nan"), None, complex("nan"), **common)

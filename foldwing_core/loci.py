@@ -1,0 +1,187 @@
+"""Eigenvalue loci against airspeed, tracked from still air (docs/model.md §7).
+
+Each mode starts at its still-air root η = iω_k (U = 0, exact on the imaginary
+axis) and is continued in U∞: a secant predictor from the last two accepted
+points, Newton as corrector, and step halving whenever a step is doubtful —
+Newton failed, two modes landed on one root, a mode moved by more than a
+fraction of its distance to its neighbours, or its end-state signature (the
+24 boundary states of its null vector, a basis-free mode shape) correlates
+poorly with the previous one (MAC < 0.8).  A coalescence on the imaginary axis
+(undamped steady model) is crossed by restarting the colliding pair off the
+axis, where the new complex pair lives.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .aero import check_model
+from .modes import end_states
+from .params import Wing
+from .solve import _check_n, _check_speed, refine, still_air_roots
+
+__all__ = ["Loci", "loci", "Tracker"]
+
+
+@dataclass(frozen=True)
+class Loci:
+    """Tracked eigenvalues: ``eta[i, k]`` (rad/s) of mode k at ``speeds[i]`` (m/s).
+
+    ``converged[i, k]`` is False where Newton did not reach the tolerance (the
+    value is then the last iterate).  ``steps`` counts accepted continuation
+    steps and ``halvings`` rejected ones.
+    """
+    aero: str
+    speeds: np.ndarray
+    eta: np.ndarray
+    converged: np.ndarray
+    steps: int = 0
+    halvings: int = 0
+
+    @property
+    def frequency(self) -> np.ndarray:
+        """Im η / 2π, Hz."""
+        return self.eta.imag / (2 * math.pi)
+
+    @property
+    def damping_ratio(self) -> np.ndarray:
+        """ζ = -Re η / |η| (positive = stable)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return -self.eta.real / np.abs(self.eta)
+
+
+def _mac(a, b):
+    return abs(np.vdot(a, b)) ** 2
+
+
+@dataclass
+class Tracker:
+    """Continuation state of ``n`` modes; :meth:`advance` moves it to a new speed."""
+    wing: Wing
+    aero: str
+    U: float
+    eta: np.ndarray
+    sig: list
+    U_prev: float | None = None
+    eta_prev: np.ndarray | None = None
+    steps: int = 0
+    halvings: int = 0
+    converged: np.ndarray = field(default=None)
+
+    @classmethod
+    def from_still_air(cls, wing: Wing, aero: str, n: int) -> "Tracker":
+        eta = 1j * still_air_roots(wing, aero, n)
+        sig = [end_states(wing, aero, 0.0, e)[0] for e in eta]
+        return cls(wing, aero, 0.0, eta, sig, converged=np.ones(n, bool))
+
+    def _predict(self, U):
+        if self.U_prev is None:
+            return self.eta.copy()
+        slope = (self.eta - self.eta_prev) / (self.U - self.U_prev)
+        return self.eta + slope * (U - self.U)
+
+    def _gaps(self, eta):
+        """Distance from each mode to its nearest neighbour or its own mirror image."""
+        n = len(eta)
+        gaps = np.empty(n)
+        for k in range(n):
+            others = [abs(eta[k] - eta[j]) for j in range(n) if j != k]
+            if abs(eta[k].imag) > 1e-9 * abs(eta[k]):       # a real root is its own mirror
+                others.append(2 * abs(eta[k].imag))
+            gaps[k] = min(others) if others else abs(eta[k])
+        return np.maximum(gaps, 1e-6 * np.abs(eta).max())
+
+    def _try(self, U, pred, starts=None, strict=True):
+        """Newton for every mode from ``starts``; ``ok`` per mode says it is
+        accepted (converged, distinct and — if ``strict`` — close to its
+        prediction and correlated with its previous shape)."""
+        starts = pred if starts is None else starts
+        roots = [refine(self.wing, self.aero, U, starts[k], maxiter=25) for k in range(len(pred))]
+        eta = np.array([r.eta for r in roots])
+        conv = np.array([r.converged for r in roots])
+        gaps = self._gaps(pred)
+        move = np.abs(eta - pred)
+        ok = conv & ((move <= 0.5 * gaps) | (not strict))
+        for i in range(len(eta)):
+            for j in range(i):
+                if abs(eta[i] - eta[j]) <= 1e-7 * abs(eta[i]):
+                    ok[i] = ok[j] = False
+        sig = list(self.sig)
+        if ok.all() and strict:
+            for k in range(len(eta)):
+                s, _ = end_states(self.wing, self.aero, U, eta[k])
+                if _mac(s, self.sig[k]) < 0.8 and move[k] > 1e-3 * gaps[k]:
+                    ok[k] = False
+                sig[k] = s
+        return eta, conv, ok, sig
+
+    def _split(self, U, pred, ok):
+        """Restart failed modes off their line of collision (a pair meeting on the
+        imaginary axis leaves it as ±σ + iω; one meeting on the real axis as σ ± iω)."""
+        bad = np.nonzero(~ok)[0]
+        gaps = self._gaps(pred)
+        for direction in (1.0, 1j):
+            for sgn in (1.0, -1.0):
+                starts = pred.copy()
+                side = sgn
+                for k in bad:
+                    starts[k] = pred[k] + side * direction * 0.05 * gaps[k]
+                    side = -side
+                trial = self._try(U, pred, starts, strict=False)
+                if trial[2].all():
+                    return trial[0], trial[1], trial[2], [
+                        end_states(self.wing, self.aero, U, e)[0] for e in trial[0]]
+        return None
+
+    def advance(self, U_target: float, h_max: float):
+        """Continue every mode to ``U_target`` (m/s) with steps ≤ ``h_max``.
+
+        Never hangs: below h_max/2¹⁶ a doubtful step is accepted with its
+        modes flagged in :attr:`converged` as Newton left them.
+        """
+        h_min = h_max / 2 ** 16
+        h = getattr(self, "_h", h_max)
+        while self.U < U_target:
+            h = min(h, h_max, U_target - self.U)
+            while True:
+                U = self.U + h
+                pred = self._predict(U)
+                trial = self._try(U, pred)
+                if not trial[2].all():
+                    trial = self._split(U, pred, trial[2]) or trial
+                if trial[2].all() or h <= h_min:
+                    break
+                h *= 0.5
+                self.halvings += 1
+            eta, conv, ok, sig = trial
+            self.U_prev, self.eta_prev = self.U, self.eta
+            self.U, self.eta, self.sig, self.converged = U, eta, sig, conv & ok
+            self.steps += 1
+            h = min(2.0 * h, h_max) if ok.all() else 4 * h_min
+        self._h = h
+        return self.eta
+
+
+def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = None) -> Loci:
+    """Track the first ``n_modes`` still-air modes over ``speeds`` (m/s, ascending, ≥ 0).
+
+    ``h_max`` bounds the continuation step (default: the largest requested
+    spacing, and at most 2 % of the last speed).
+    """
+    check_model(aero)
+    n_modes = _check_n(n_modes)
+    speeds = np.asarray([_check_speed(u) for u in np.atleast_1d(speeds)], dtype=float)
+    if len(speeds) == 0 or np.any(np.diff(speeds) < 0):
+        raise ValueError("speeds must be a non-empty ascending sequence of m/s ≥ 0")
+    if h_max is None:
+        spacing = np.diff(np.concatenate([[0.0], speeds])).max()
+        h_max = max(min(spacing, 0.02 * max(speeds[-1], 1.0)), 1e-3)
+    tr = Tracker.from_still_air(wing, aero, n_modes)
+    out = np.empty((len(speeds), n_modes), complex)
+    conv = np.empty((len(speeds), n_modes), bool)
+    for i, U in enumerate(speeds):
+        out[i] = tr.advance(U, h_max)
+        conv[i] = tr.converged
+    return Loci(aero, speeds, out, conv, tr.steps, tr.halvings)

@@ -1,0 +1,123 @@
+"""Mode shapes h1, φ1, h2, φ2 of an eigenvalue η (docs/model.md §4, Eq. 17)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .aero import check_model
+from .boundary import boundary_matrix
+from .params import Wing
+
+__all__ = ["ModeShape", "mode_shape", "end_states"]
+
+
+@dataclass(frozen=True)
+class ModeShape:
+    """Complex mode shape along both segments.
+
+    ``h1``, ``phi1`` on ``y1`` (m) and ``h2``, ``phi2`` on ``y2`` (m) in the
+    paper's variables: h in m (positive down), φ in rad, the outboard ones
+    relative to the inboard tip's frame (h2(0) = φ2(0) = 0, Table 1).  Scaled so
+    that max(|h|/b, |φ|) = 1 over the wing, b = c/2, with that extreme real.
+    ``epsilon`` is the paper's test quantity: the largest violation of the
+    geometric conditions 1–5 relative to that maximum (≈1e-12 for a true mode).
+    ``bending_fraction`` is the bending share of the segments' strain energy
+    (0–1; the hinge spring is not counted).
+    """
+    eta: complex
+    y1: np.ndarray
+    h1: np.ndarray
+    phi1: np.ndarray
+    y2: np.ndarray
+    h2: np.ndarray
+    phi2: np.ndarray
+    epsilon: float
+    bending_fraction: float
+
+
+def _null_vector(D):
+    _, s, vh = np.linalg.svd(D)
+    return vh[-1].conj(), s[-1] / s[0]
+
+
+def _evaluate(lam, vec, ell, C, y_star, order=0):
+    """Σ_j C_j v_j μ_j^order e^{μ_j(y*-y0_j)} for the six basis functions."""
+    mu = np.concatenate([lam, -lam])
+    y0 = np.concatenate([np.full(3, ell), np.zeros(3)])
+    v = np.concatenate([vec, vec], axis=0)             # (6, 2)
+    ex = np.exp(mu[None, :] * (y_star[:, None] - y0[None, :])) * mu[None, :] ** order
+    A = ex @ (C * v[:, 0])
+    B = ex @ (C * v[:, 1])
+    return A, B
+
+
+def end_states(wing: Wing, aero: str, U: float, eta: complex):
+    """The 24 scaled end states of the null solution (a basis-free mode signature
+    used for tracking by correlation) and the residual σ_min/σ_max."""
+    D, p = boundary_matrix(wing, aero, np.array([eta]), U)
+    C, res = _null_vector(D[0])
+    S0_1, Sl_1, S0_2, Sl_2 = (S[0] for S in p["S"])
+    q = np.concatenate([S0_1 @ C[:6], Sl_1 @ C[:6], S0_2 @ C[6:], Sl_2 @ C[6:]])
+    return q / np.linalg.norm(q), res
+
+
+def mode_shape(wing: Wing, aero: str, speed: float, eta: complex, y=None, n_points: int = 101
+               ) -> ModeShape:
+    """The mode of eigenvalue ``eta`` (rad/s) at ``speed`` (m/s).
+
+    ``y`` may be a pair (y1, y2) of arrays of stations (m) on the two segments;
+    by default ``n_points`` equally spaced stations on each.
+    """
+    check_model(aero)
+    L = wing.span
+    if y is None:
+        y1 = np.linspace(0.0, wing.l1, n_points)
+        y2 = np.linspace(0.0, wing.l2, n_points)
+    else:
+        y1, y2 = (np.asarray(v, dtype=float) for v in y)
+        for name, v, ell in (("y1", y1, wing.l1), ("y2", y2, wing.l2)):
+            if v.size and (v.min() < 0 or v.max() > ell * (1 + 1e-12)):
+                raise ValueError(f"{name} stations must lie in [0, {ell:g}] m")
+    D, p = boundary_matrix(wing, aero, np.array([eta]), speed)
+    C, _ = _null_vector(D[0])
+    lam, vec = p["lam"][0], p["vec"][0]
+    ell1, ell2 = wing.l1 / L, wing.l2 / L
+    phi1, h1 = _evaluate(lam, vec, ell1, C[:6], y1 / L)
+    phi2a, h2a = _evaluate(lam, vec, ell2, C[6:], y2 / L)     # absolute outboard
+    tip_phi, tip_h = _evaluate(lam, vec, ell1, C[:6], np.array([ell1]))
+    cs = math.cos(wing.psi)
+    h2, phi2 = h2a - cs * tip_h[0], phi2a - cs * tip_phi[0]     # Eq. 17/20, model.md §4.2
+    b = 0.5 * wing.c
+    mags = [np.abs(h1) / b, np.abs(phi1), np.abs(h2) / b, np.abs(phi2)]
+    arrays = [h1 / b, phi1, h2 / b, phi2]
+    k = int(np.argmax([m.max() if m.size else 0 for m in mags]))
+    peak = arrays[k][np.argmax(mags[k])]
+    if peak == 0:
+        peak = 1.0
+    # geometric conditions 1-5 at the constrained points, relative to the peak
+    r_phi, r_h = _evaluate(lam, vec, ell1, C[:6], np.array([0.0]))
+    d_phi, d_h = _evaluate(lam, vec, ell1, C[:6], np.array([0.0]), order=1)
+    o_phi, o_h = _evaluate(lam, vec, ell2, C[6:], np.array([0.0]))
+    eps = max(abs(r_h[0]) / b, abs(d_h[0]) / L, abs(r_phi[0]),
+              abs(o_h[0] - cs * tip_h[0]) / b, abs(o_phi[0] - cs * tip_phi[0])) / abs(peak)
+    # strain-energy split from curvature and twist rate on fine grids
+    bf = _bending_fraction(wing, lam, vec, C, ell1, ell2)
+    return ModeShape(complex(eta), y1, h1 / peak, phi1 / peak, y2, h2 / peak, phi2 / peak,
+                     float(eps), bf)
+
+
+def _bending_fraction(wing, lam, vec, C, ell1, ell2, n=201):
+    L = wing.span
+    Ub = Ut = 0.0
+    for Cs, ell, seg_len in ((C[:6], ell1, wing.l1), (C[6:], ell2, wing.l2)):
+        ys = np.linspace(0.0, ell, n)
+        _, h2 = _evaluate(lam, vec, ell, Cs, ys, order=2)
+        p1, _ = _evaluate(lam, vec, ell, Cs, ys, order=1)
+        w = np.full(n, seg_len / (n - 1))
+        w[[0, -1]] *= 0.5
+        Ub += wing.EI * np.sum(w * np.abs(h2 / L ** 2) ** 2)
+        Ut += wing.GJ * np.sum(w * np.abs(p1 / L) ** 2)
+    tot = Ub + Ut
+    return float(Ub / tot) if tot > 0 else float("nan")

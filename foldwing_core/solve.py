@@ -1,0 +1,363 @@
+"""Roots η of the characteristic function F(η) = 0 (docs/model.md §6).
+
+Four tools, all on :func:`foldwing_core.boundary.characteristic`:
+
+* :func:`refine` — Newton's method to |Δη| ≤ tol·|η|;
+* :func:`imaginary_axis_roots` — the still-air roots η = iω, where F is real;
+* :func:`box_roots` — every root in a rectangle of the η-plane, by the
+  argument principle with recursive subdivision (the main global search);
+* :func:`grid_roots` — the paper's method: zero contours of Re F and Im F on
+  a sampled grid (Fig. 4), kept for comparison.
+
+:func:`eigenvalues` and :func:`natural_frequencies` are the public entry points.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .aero import check_model
+from .boundary import boundary_matrix, characteristic
+from .params import Wing
+
+__all__ = ["Root", "refine", "residual", "imaginary_axis_roots", "real_axis_roots",
+           "box_roots", "grid_roots", "eigenvalues", "natural_frequencies",
+           "SolverError", "search_box"]
+
+TOL = 1e-10
+
+
+class SolverError(RuntimeError):
+    """The solver could not do what was asked (the message says why)."""
+
+
+@dataclass(frozen=True)
+class Root:
+    """A refined root of F: ``eta`` (rad/s), Newton ``converged``, ``iterations``,
+    last step ``step`` (rad/s) and ``residual`` (σ_min/σ_max of D)."""
+    eta: complex
+    converged: bool
+    iterations: int
+    step: float
+    residual: float = float("nan")
+
+
+def _check_speed(U) -> float:
+    try:
+        U = float(U)
+    except (TypeError, ValueError):
+        raise ValueError(f"speed = {U!r} is not a number; allowed range [0, inf) m/s") from None
+    if not math.isfinite(U) or U < 0:
+        raise ValueError(f"speed = {U!r} is out of range; allowed range [0, inf) m/s")
+    return U
+
+
+def residual(wing: Wing, aero: str, U: float, eta) -> np.ndarray:
+    """σ_min/σ_max of the scaled boundary matrix at ``eta`` (0 at an exact root)."""
+    D, _ = boundary_matrix(wing, aero, np.atleast_1d(eta), U)
+    s = np.linalg.svd(D, compute_uv=False)
+    return s[:, -1] / s[:, 0]
+
+
+def refine(wing: Wing, aero: str, U: float, eta0: complex, tol: float = TOL,
+           maxiter: int = 60) -> Root:
+    """Newton's method on F from ``eta0`` until |Δη| ≤ tol·|η|.
+
+    F' comes from a central difference of F with step 1e-7|η|: F is analytic,
+    so its truncation error (~1e-14 relative) only slows the last iteration, it
+    cannot move the root.  Steps are capped at |η|/2 so one bad derivative
+    cannot throw the iterate across the η-plane (or onto the branch cut).
+    At a double root (the steady model's coalescence) Newton is linear with
+    ratio 1/2; doubling the step once the ratio is seen restores speed.
+    """
+    eta = complex(eta0)
+    step_prev = None
+    for it in range(1, maxiter + 1):
+        scale = max(abs(eta), 1e-3)
+        h = 1e-7 * scale
+        f = characteristic(wing, aero, np.array([eta, eta + h, eta - h]), U)
+        F0, Fp, Fm = np.exp(f - f[0].real)
+        dF = (Fp - Fm) / (2 * h)
+        if not np.isfinite(F0) or dF == 0 or not np.isfinite(dF):
+            return Root(eta, False, it, float("inf"))
+        step = -F0 / dF
+        if step_prev is not None and abs(step) > 0:
+            ratio = abs(step) / abs(step_prev)
+            if 0.4 < ratio < 0.6 and abs(np.angle(step / step_prev)) < 0.2:
+                step = 2.0 * step          # multiplicity-2 acceleration
+        if abs(step) > 0.5 * scale:
+            step *= 0.5 * scale / abs(step)
+        eta += step
+        if abs(step) <= tol * max(abs(eta), 1e-12):
+            return Root(eta, True, it, abs(step))
+        step_prev = step
+    return Root(eta, False, maxiter, abs(step))
+
+
+def _line_roots(wing, aero, U, xs, z_of_x):
+    """Roots along a line where F is real: sign changes on ``xs`` refined by Brent."""
+    f = characteristic(wing, aero, z_of_x(xs), U)
+    s = np.sign(np.cos(f.imag))
+    roots = []
+    for i in np.nonzero(s[:-1] * s[1:] < 0)[0]:
+        a, b = xs[i], xs[i + 1]
+        ref = f[i].real
+
+        def g(x, ref=ref):
+            v = characteristic(wing, aero, np.array([z_of_x(x)]), U)[0]
+            return math.cos(v.imag) * math.exp(max(min(v.real - ref, 600.0), -600.0))
+        roots.append(brentq(g, a, b, xtol=1e-14 * abs(b), rtol=1e-15, maxiter=200))
+    return np.array(roots)
+
+
+def imaginary_axis_roots(wing: Wing, aero: str, omega_max: float, U: float = 0.0,
+                         n_scan: int = 4000) -> np.ndarray:
+    """ω > 0 (rad/s, ascending) with F(iω) = 0 up to ``omega_max``.
+
+    Valid where F is real on the imaginary axis, i.e. at U = 0 for every model
+    (F is then a real function of η²).  The scan is geometric from 1e-4·ω_max
+    with ``n_scan`` points (relative spacing ~0.2 %), then Brent to 1e-14.
+    """
+    xs = np.geomspace(1e-4 * omega_max, omega_max, n_scan)
+    return _line_roots(wing, aero, U, xs, lambda x: 1j * np.asarray(x))
+
+
+def real_axis_roots(wing: Wing, aero: str, U: float, x_min: float, x_max: float,
+                    n_scan: int = 2000) -> np.ndarray:
+    """Real roots η ∈ [x_min, x_max] (F is real there for real wings; the
+    unsteady model is restricted to η > 0, off its branch cut)."""
+    if aero == "unsteady":
+        x_min = max(x_min, 1e-9 * x_max)
+    xs = np.linspace(x_min, x_max, n_scan)
+    xs = xs[xs != 0.0]
+    return _line_roots(wing, aero, U, xs, lambda x: np.asarray(x) + 0j)
+
+
+def _uniform_cantilever_guess(wing: Wing, n: int) -> float:
+    """An upper estimate (rad/s) of the n-th frequency from the uniform cantilever."""
+    L = wing.span
+    bend = [(1.8751 if j == 0 else (j + 0.5) * math.pi) ** 2 / L ** 2
+            * math.sqrt(wing.EI / wing.m) for j in range(n)]
+    tors = [(2 * j + 1) * math.pi / (2 * L) * math.sqrt(wing.GJ / wing.I_y) for j in range(n)]
+    return sorted(bend + tors)[n - 1]
+
+
+def still_air_roots(wing: Wing, aero: str, n: int) -> np.ndarray:
+    """The first ``n`` still-air (U = 0) frequencies ω (rad/s) of the model."""
+    omega_max = 2.0 * _uniform_cantilever_guess(wing, n)
+    for _ in range(12):
+        w = imaginary_axis_roots(wing, aero, omega_max)
+        if len(w) >= n:
+            return w[:n]
+        omega_max *= 2.0
+    raise SolverError(f"found only {len(w)} of n = {n} still-air modes below {omega_max:g} rad/s")
+
+
+def natural_frequencies(wing: Wing, n: int = 6) -> np.ndarray:
+    """The first ``n`` natural frequencies in vacuo (Hz): structure only, no air."""
+    n = _check_n(n)
+    return still_air_roots(wing.replace(rho_inf=0.0), "steady", n) / (2 * math.pi)
+
+
+def _check_n(n) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= 60:
+        raise ValueError(f"n = {n!r} is out of range; allowed: an integer in [1, 60]")
+    return int(n)
+
+
+# --------------------------------------------------------------------------- argument principle
+def _contour(wing, aero, U, corners, n0=24, max_pts=6000):
+    """Adaptive samples of log F around the rectangle; returns (z, logF) closed.
+
+    Samples are added until consecutive arguments differ by < π/4, which makes
+    the winding number unambiguous (a jump of π/4 cannot be mistaken for 2π).
+    """
+    x0, x1, y0, y1 = corners
+    pts = [complex(x0, y0), complex(x1, y0), complex(x1, y1), complex(x0, y1), complex(x0, y0)]
+    t = np.linspace(0.0, 1.0, n0, endpoint=False)
+    z = np.concatenate([a + (b - a) * t for a, b in zip(pts[:-1], pts[1:])] + [np.array([pts[0]])])
+    f = characteristic(wing, aero, z, U)
+    while True:
+        d = np.diff(f)
+        jump = np.abs(np.angle(np.exp(1j * d.imag)))
+        bad = np.nonzero(jump > math.pi / 4)[0]
+        if len(bad) == 0 or len(z) > max_pts:
+            break
+        mid = 0.5 * (z[bad] + z[bad + 1])
+        fm = characteristic(wing, aero, mid, U)
+        z = np.insert(z, bad + 1, mid)
+        f = np.insert(f, bad + 1, fm)
+    d = np.diff(f)
+    d = d.real + 1j * np.angle(np.exp(1j * d.imag))       # continuous log-increments
+    ok = len(z) <= max_pts
+    return z, d, ok
+
+
+def _winding(z, d):
+    n = d.imag.sum() / (2 * math.pi)
+    centroid = (0.5 * (z[:-1] + z[1:]) * d).sum() / (2j * math.pi)
+    return n, centroid
+
+
+@dataclass
+class BoxResult:
+    """Roots found in a box and what was rejected, with the reason."""
+    roots: list = field(default_factory=list)          # list[Root]
+    rejected: list = field(default_factory=list)       # list[(eta, reason)]
+    count: int = 0                                     # winding number of the box
+    evaluations: int = 0
+
+
+def box_roots(wing: Wing, aero: str, U: float, box, tol: float = TOL,
+              max_depth: int = 14) -> BoxResult:
+    """Every root of F inside ``box = (re_min, re_max, im_min, im_max)`` (rad/s).
+
+    The argument principle counts the roots of the analytic F in the box; a box
+    with one root is solved by Newton from the contour-integral centroid
+    (1/2πi)∮ η F'/F dη, a box with more is split along its longer side, at a
+    slightly off-centre line so that no split line runs through a root twice.
+    """
+    out = BoxResult()
+
+    def solve(b, depth):
+        z, d, ok = _contour(wing, aero, U, b)
+        n_real, centroid = _winding(z, d)
+        n = int(round(n_real))
+        if not ok or abs(n_real - n) > 0.05:
+            if depth < max_depth:
+                return split(b, depth, frac=0.41)
+            out.rejected.append((complex(0.5 * (b[0] + b[1]), 0.5 * (b[2] + b[3])),
+                                 "argument principle did not resolve (root on the contour?)"))
+            return
+        if n == 0:
+            return
+        if n == 1:
+            r = refine(wing, aero, U, centroid, tol)
+            inside = b[0] <= r.eta.real <= b[1] and b[2] <= r.eta.imag <= b[3]
+            if r.converged and inside:
+                out.roots.append(r)
+                return
+            if depth >= max_depth:
+                out.rejected.append((r.eta, "Newton did not converge inside its box"
+                                     if not r.converged else "Newton left its box"))
+                return
+        if depth >= max_depth:
+            out.rejected.append((centroid, f"{n} roots unresolved at maximum depth"))
+            return
+        split(b, depth)
+
+    def split(b, depth, frac=0.47):
+        x0, x1, y0, y1 = b
+        if (x1 - x0) >= (y1 - y0):
+            xm = x0 + frac * (x1 - x0)
+            solve((x0, xm, y0, y1), depth + 1)
+            solve((xm, x1, y0, y1), depth + 1)
+        else:
+            ym = y0 + frac * (y1 - y0)
+            solve((x0, x1, y0, ym), depth + 1)
+            solve((x0, x1, ym, y1), depth + 1)
+
+    z, d, _ = _contour(wing, aero, U, box)
+    out.count = int(round(_winding(z, d)[0]))
+    solve(tuple(float(v) for v in box), 0)
+    # a root on a split line can be found from both sides
+    uniq = []
+    for r in sorted(out.roots, key=lambda r: r.eta.imag):
+        if all(abs(r.eta - q.eta) > 1e-7 * abs(r.eta) for q in uniq):
+            uniq.append(r)
+        else:
+            out.rejected.append((r.eta, "duplicate of a root found from a neighbouring box"))
+    out.roots = uniq
+    return out
+
+
+# --------------------------------------------------------------------------- the paper's grid
+def grid_roots(wing: Wing, aero: str, U: float, box, nx: int, ny: int) -> np.ndarray:
+    """The paper's method (Fig. 3–4): sample F on an nx × ny grid over ``box``,
+    keep the cells where both Re F and Im F change sign, and place the root
+    where the cell's linear model of F vanishes.  Accuracy ~ the cell size.
+    """
+    x0, x1, y0, y1 = box
+    xs = np.linspace(x0, x1, nx)
+    ys = np.linspace(y0, y1, ny)
+    Z = xs[None, :] + 1j * ys[:, None]
+    f = characteristic(wing, aero, Z.ravel(), U).reshape(Z.shape)
+    cr, ci = np.cos(f.imag), np.sin(f.imag)          # signs of Re F and Im F
+    def changes(s):
+        c = np.stack([s[:-1, :-1], s[1:, :-1], s[:-1, 1:], s[1:, 1:]])
+        return (c.max(0) > 0) & (c.min(0) < 0)
+    cells = np.argwhere(changes(cr) & changes(ci))
+    out = []
+    dx, dy = xs[1] - xs[0], ys[1] - ys[0]
+    for j, i in cells:
+        ref = f[j, i].real
+        F00, F10, F01 = (np.exp(f[j, i] - ref), np.exp(f[j, i + 1] - ref), np.exp(f[j + 1, i] - ref))
+        # F analytic: F' from the two cell edges, averaged; root of the linear model
+        dF = 0.5 * ((F10 - F00) / dx + (F01 - F00) / (1j * dy))
+        eta = Z[j, i] - F00 / dF
+        if (xs[i] - 0.5 * dx <= eta.real <= xs[i + 1] + 0.5 * dx
+                and ys[j] - 0.5 * dy <= eta.imag <= ys[j + 1] + 0.5 * dy):
+            out.append(eta)
+    return np.array(sorted(out, key=lambda e: e.imag))
+
+
+# --------------------------------------------------------------------------- public
+def search_box(wing: Wing, aero: str, n: int, scale: float = 1.0):
+    """Default search box (re_min, re_max, im_min, im_max), rad/s, for n modes."""
+    top = scale * 1.3 * still_air_roots(wing, aero, n)[-1]
+    return (-top, top, 1e-3 * top, top)
+
+
+def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
+                method: str = "argument", full: bool = False):
+    """The ``n`` eigenvalues η (rad/s) of lowest frequency at airspeed ``speed``.
+
+    Searches the box |Re η| ≤ 1.3 ω_n, 0 < Im η ≤ 1.3 ω_n (ω_n the n-th
+    still-air frequency), enlarging it until it holds n roots, plus the real
+    axis (divergent and overdamped roots; η > 0 only for the unsteady model,
+    whose D(η̄) has its branch cut on η < 0).
+
+    Parameters
+    ----------
+    wing : Wing
+    aero : {"steady", "quasi_steady", "unsteady"}
+    speed : float
+        U∞, m/s, ≥ 0.
+    n : int
+        Number of eigenvalues, 1–60.
+    method : {"argument", "grid"}
+        "argument" (default): argument principle + Newton.  "grid": the
+        paper's zero-contour grid scan (400 × 400 cells, accuracy ~ cell size).
+    full : bool
+        Also return the :class:`BoxResult` (rejected candidates, counts).
+
+    Returns
+    -------
+    ndarray of complex, Im η ≥ 0, sorted by Im η (then Re η).
+    """
+    check_model(aero)
+    U = _check_speed(speed)
+    n = _check_n(n)
+    if method not in ("argument", "grid"):
+        raise ValueError(f"method = {method!r} is unknown; allowed: argument, grid")
+    scale = 1.0
+    for _ in range(6):
+        box = search_box(wing, aero, n, scale)
+        if method == "grid":
+            found = list(grid_roots(wing, aero, U, box, 400, 400))
+            res = BoxResult()
+        else:
+            res = box_roots(wing, aero, U, box)
+            found = [r.eta for r in res.roots]
+        lo = -box[1] if aero != "unsteady" else 0.0
+        found += [complex(x, 0.0) for x in real_axis_roots(wing, aero, U, lo, box[1])]
+        if len(found) >= n:
+            break
+        scale *= 1.6
+    else:
+        raise SolverError(f"found only {len(found)} of n = {n} eigenvalues at U = {U} m/s")
+    etas = np.array(sorted(found, key=lambda e: (e.imag, e.real))[:n])
+    return (etas, res) if full else etas

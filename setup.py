@@ -1,0 +1,44 @@
+"""foldwing: ament_python package foldwing_ros plus the pure library foldwing_core."""
+import os
+from glob import glob
+
+from setuptools import setup
+
+package_name = "foldwing_ros"
+here = os.path.dirname(os.path.abspath(__file__))
+
+
+def _version():
+    with open(os.path.join(here, "foldwing_core", "__init__.py"), encoding="utf-8") as f:
+        for line in f:
+            if line.startswith("__version__"):
+                return line.split("=")[1].strip().strip("\"'")
+    raise RuntimeError("no __version__ in foldwing_core/__init__.py")
+
+
+setup(
+    name=package_name,
+    version=_version(),
+    packages=["foldwing_core", "foldwing_ros"],
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*")),
+    ],
+    python_requires=">=3.10",
+    install_requires=["numpy>=1.24", "scipy>=1.10"],
+    extras_require={
+        "test": ["pytest>=7", "hypothesis>=6"],
+        "plot": ["matplotlib>=3.6"],
+    },
+    zip_safe=True,
+    maintainer="foldwing developers",
+    maintainer_email="foldwing@example.com",
+    description="Exact continuum flutter prediction for two-segment folding wings",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "foldwing = foldwing_core.__main__:main",
+        ],
+    },
+)
