@@ -1,0 +1,55 @@
+"""Aerodynamics: the generalised Theodorsen function and the load coefficients."""
+import numpy as np
+import pytest
+from scipy.special import hankel1, hankel2
+
+from foldwing_core.aero import load_coefficients, theodorsen
+
+
+def theodorsen_hankel(k):
+    """C(k) = H1(2)/(H1(2) + i H0(2)) (Eq. 8; Theodorsen 1935)."""
+    return hankel2(1, k) / (hankel2(1, k) + 1j * hankel2(0, k))
+
+
+@pytest.mark.parametrize("k", [0.01, 0.05, 0.1, 0.3, 0.5, 1.0, 2.0, 5.0, 20.0])
+def test_D_on_imaginary_axis_is_theodorsen_C(k):
+    assert abs(theodorsen(1j * k) - theodorsen_hankel(k)) < 1e-12
+
+
+@pytest.mark.parametrize("k,C", [(0.1, 0.83192 - 0.17230j), (0.5, 0.59794 - 0.15071j),
+                                 (1.0, 0.53943 - 0.10027j)])
+def test_tabulated_theodorsen_values(k, C):
+    # Bisplinghoff, Ashley & Halfman, Table 5-1 (5 digits)
+    d = theodorsen(1j * k)
+    assert abs(d.real - C.real) < 6e-6 and abs(d.imag - C.imag) < 6e-6
+
+
+def test_limits_and_conjugate_symmetry():
+    assert theodorsen(0.0) == 1.0                            # quasi-static limit
+    assert abs(theodorsen(1e6 + 3e5j) - 0.5) < 1e-6          # |η̄| → ∞, no overflow
+    assert abs(theodorsen(1e-300j * 0 + 1e8j) - 0.5) < 1e-8
+    z = np.array([0.3 + 0.2j, -0.1 + 0.5j, 2.0 + 0.01j])
+    assert np.allclose(theodorsen(z.conj()), theodorsen(z).conj(), rtol=1e-13)
+
+
+def test_unsteady_at_zero_frequency_equals_steady():
+    # at η = 0 every model is the steady one (D(0) = 1)
+    for a in (0.0, -0.34):
+        s = load_coefficients("steady", np.array([0j]), 30.0, 0.5, a, 1.2)
+        u = load_coefficients("unsteady", np.array([0j]), 30.0, 0.5, a, 1.2)
+        q = load_coefficients("quasi_steady", np.array([0j]), 30.0, 0.5, a, 1.2)
+        for x, y, z in zip(s, u, q):
+            assert np.allclose(x, y, rtol=1e-14) and np.allclose(x, z, rtol=1e-14)
+
+
+def test_steady_moment_is_lift_at_quarter_chord():
+    # Eq. 6 corrected: M = L·(c/4 + a c/2) — the printed Eq. 6 lacks π
+    c, a, U, rho = 0.3, 0.2, 40.0, 1.225
+    L_A, _, M_A, _ = load_coefficients("steady", np.array([0j]), U, c, a, rho)
+    assert M_A[0] == pytest.approx(L_A[0] * (c / 4 + a * c / 2), rel=1e-15)
+    assert L_A[0] == pytest.approx(np.pi * rho * c * U ** 2, rel=1e-15)
+
+
+def test_bad_model_name():
+    with pytest.raises(ValueError, match="aero = 'potential' is unknown; allowed: steady"):
+        load_coefficients("potential", np.array([1j]), 1.0, 1.0, 0.0, 1.0)

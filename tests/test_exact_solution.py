@@ -1,0 +1,133 @@
+"""The exact solution: characteristic function, closed forms, and the FE second method."""
+import math
+
+import fe_reference as fe
+import numpy as np
+import pytest
+from helpers import fe_args
+
+from foldwing_core import Wing, eigenvalues, natural_frequencies, presets
+from foldwing_core.boundary import boundary_matrix, characteristic, characteristic_tm
+from foldwing_core.spatial import gammas, spatial_roots
+
+UNIFORM = Wing(c=0.1, l1=0.4, l2=0.6, m=2.0, S_y=0.0, I_y=0.01, EI=100.0, GJ=50.0,
+               k=math.inf, psi=0.0)
+
+
+def _same_log(a, b, tol):
+    """log F values equal modulo 2πi."""
+    d = np.asarray(a) - np.asarray(b)
+    return np.all(np.abs(d.real) < tol) and np.all(np.abs(np.angle(np.exp(1j * d.imag))) < tol)
+
+
+def test_uniform_cantilever_closed_form():
+    """ψ = 0, k = ∞, S_y = 0: a uniform cantilever of length ℓ1 + ℓ2.
+
+    Bending ω = (βL)² √(EI/m)/L², βL the roots of 1 + cos βL cosh βL = 0;
+    torsion ω = (2n-1)π/(2L) √(GJ/I_y) (Blevins, Formulas for Natural Frequency).
+    """
+    from scipy.optimize import brentq
+    bl = [brentq(lambda x: 1 + math.cos(x) * math.cosh(x), a, b)
+          for a, b in ((1.5, 2.5), (4.5, 5.0), (7.5, 8.0))]
+    assert bl[0] == pytest.approx(1.87510407, abs=1e-8)
+    L = UNIFORM.span
+    bend = [x ** 2 / L ** 2 * math.sqrt(100.0 / 2.0) for x in bl]
+    tors = [(2 * n - 1) * math.pi / (2 * L) * math.sqrt(50.0 / 0.01) for n in (1, 2, 3)]
+    expect = np.sort(bend + tors) / (2 * math.pi)
+    got = natural_frequencies(UNIFORM, 6)
+    assert np.allclose(got, expect, rtol=1e-8, atol=0)
+
+
+def test_hinge_position_is_irrelevant_for_a_rigid_unfolded_wing():
+    f1 = natural_frequencies(presets.goland(), 4)
+    f2 = natural_frequencies(presets.goland(l1=1.0, l2=5.096), 4)
+    assert np.allclose(f1, f2, rtol=1e-10)
+
+
+@pytest.mark.parametrize("aero", ["steady", "quasi_steady", "unsteady"])
+@pytest.mark.parametrize("wing", [presets.duke(0.6), presets.goland(), presets.duke(1.4, k=50.0)])
+def test_exponential_basis_equals_transfer_matrix(wing, aero):
+    """F from the scaled exponential basis (Eq. M30) equals det of the boundary
+    conditions on initial states via expm (Eq. M31): two independent routes."""
+    rng = np.random.default_rng(1)
+    w1 = natural_frequencies(wing, 1)[0] * 2 * math.pi
+    eta = w1 * (rng.uniform(-1.0, 0.3, 8) + 1j * rng.uniform(0.05, 4.0, 8))
+    assert _same_log(characteristic(wing, aero, eta, 25.0),
+                     characteristic_tm(wing, aero, eta, 25.0), 1e-8)
+
+
+def test_spatial_eigenpairs_solve_eq19():
+    wing = presets.duke(0.5)
+    eta = np.array([3 + 140j, -20 + 40j, 1 + 900j])
+    g1, g2, g3, g4 = gammas(wing, "unsteady", eta, 20.0)
+    lam_hat, lam, vec = spatial_roots(g1, g2, g3, g4)
+    for i in range(3):
+        for k in range(3):
+            x, (A, B) = lam_hat[i, k], vec[i, k]
+            M = np.array([[g1[i], g2[i] + x ** 2], [g3[i] - x, g4[i]]])
+            assert np.abs(M @ [A, B]).max() < 1e-11 * np.abs(M).max()
+            assert lam[i, k].real >= 0 and lam[i, k] ** 2 == pytest.approx(x, rel=1e-13)
+
+
+def _discriminant(wing, aero, eta, U):
+    g1, g2, g3, g4 = gammas(wing, aero, np.atleast_1d(eta), U)
+    b, c, d = -g3, g2, g1 * g4 - g2 * g3
+    return 18 * b * c * d - 4 * b ** 3 * d + b * b * c * c - 4 * c ** 3 - 27 * d * d
+
+
+def test_confluent_spatial_roots_are_not_spurious_eigenvalues():
+    """Where two λ̂ coincide (the paper's 'defective' case) the columns of D
+    become dependent, so det D vanishes although η is no eigenvalue; F does not."""
+    wing, aero, U = presets.duke(0.5), "quasi_steady", 15.0
+    # a zero of the cubic's discriminant in η, by Newton
+    eta = 30.0 + 60.0j
+    for _ in range(60):
+        h = 1e-7 * abs(eta)
+        d0, dp = _discriminant(wing, aero, np.array([eta, eta + h]), U)
+        eta -= d0 / ((dp - d0) / h)
+    lam_hat = spatial_roots(*gammas(wing, aero, np.array([eta]), U))[0][0]
+    gaps = [abs(lam_hat[i] - lam_hat[j]) for i, j in ((0, 1), (0, 2), (1, 2))]
+    assert min(gaps) < 1e-6 * np.abs(lam_hat).max()                    # confluent
+    D, _ = boundary_matrix(wing, aero, np.array([eta]), U)
+    s = np.linalg.svd(D[0], compute_uv=False)
+    assert s[-1] / s[0] < 1e-5                                          # det D ≈ 0 ...
+    ring = eta + 1e-3 * abs(eta) * np.exp(2j * np.pi * np.arange(8) / 8)
+    F_ring = characteristic(wing, aero, ring, U)
+    F_c = characteristic(wing, aero, np.array([eta]), U)[0]
+    assert abs(F_ring.real - F_c.real).max() < 0.05                    # ... F is regular
+    assert _same_log(F_c, characteristic_tm(wing, aero, np.array([eta]), U)[0], 1e-6)
+    assert all(abs(e - eta) > 1e-2 * abs(eta) for e in eigenvalues(wing, aero, U, 8))
+
+
+@pytest.mark.parametrize("deg", [0, 30, 60, 90])
+def test_still_air_frequencies_against_finite_elements(deg):
+    """Duke wing, finite hinge k = 0.55 N·m/rad: FE (Hermite bending, cubic
+    torsion) converges to the exact frequencies as h⁴; the Richardson
+    extrapolation of n = 16, 32 lands 10x closer than n = 32 itself."""
+    wing = presets.duke(math.radians(deg))
+    exact = natural_frequencies(wing, 6)
+    e = {n: fe.fe_natural_frequencies(**fe_args(wing), n_elem=n) for n in (8, 16, 32)}
+    err = {n: np.abs(e[n] / exact - 1) for n in e}
+    assert np.all(err[16] < err[8] / 8) and np.all(err[32] < err[16] / 8)
+    assert err[32].max() < 3e-7
+    rich = (16 * e[32] - e[16]) / 15
+    assert np.all(np.abs(rich / exact - 1) < np.maximum(0.1 * err[32], 1e-11))
+
+
+@pytest.mark.parametrize("aero", ["steady", "quasi_steady", "unsteady"])
+def test_aeroelastic_eigenvalues_against_finite_elements(aero):
+    """ψ = 30°, U = 20 m/s: the complex eigenvalues of the FE model with the same
+    strip theory converge to ours (relative error ≤ 2e-8 at n = 32)."""
+    wing = presets.duke(math.radians(30))
+    ex = eigenvalues(wing, aero, 20.0, 4)
+    err = [np.abs(fe.fe_eigenvalues(aero, 20.0, ex, **fe_args(wing), n_elem=n) / ex - 1).max()
+           for n in (8, 16, 32)]
+    assert err[1] < err[0] / 8 and err[2] < err[1] / 8 and err[2] < 2e-8
+
+
+def test_conjugate_symmetry_of_F():
+    wing = presets.duke(0.7)
+    eta = np.array([3 + 100j, -40 + 10j, 5 + 700j])
+    for aero in ("steady", "quasi_steady", "unsteady"):
+        assert _same_log(characteristic(wing, aero, eta.conj(), 22.0),
+                         characteristic(wing, aero, eta, 22.0).conj(), 1e-9)
