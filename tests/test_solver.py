@@ -1,0 +1,92 @@
+"""Eigen-solver: global search, grid method, tracking, mode shapes."""
+import math
+
+import numpy as np
+import pytest
+
+from foldwing_core import eigenvalues, loci, mode_shape, natural_frequencies, presets
+from foldwing_core.solve import box_roots, grid_roots, refine, residual, search_box
+
+WING = presets.duke(math.radians(30))
+
+
+@pytest.mark.parametrize("aero", ["steady", "quasi_steady", "unsteady"])
+def test_roots_are_roots_and_box_independent(aero):
+    e1 = eigenvalues(WING, aero, 20.0, 6)
+    box = search_box(WING, aero, 6)
+    big = (1.7 * box[0], 1.7 * box[1], 0.3 * box[2], 1.7 * box[3])
+    e2 = np.array(sorted([r.eta for r in box_roots(WING, aero, 20.0, big).roots],
+                         key=lambda e: e.imag))[:6]
+    assert np.allclose(e1, e2, rtol=1e-10)
+    assert np.all(e1.imag >= 0) and np.all(np.diff(e1.imag) >= 0)
+    assert residual(WING, aero, 20.0, e1).max() < 1e-9
+    # Newton from each root moves it by less than the stated tolerance
+    for e in e1:
+        r = refine(WING, aero, 20.0, e)
+        assert r.converged and abs(r.eta - e) <= 1e-9 * abs(e)
+
+
+def test_argument_principle_count_matches_roots_found():
+    box = search_box(WING, "unsteady", 6)
+    res = box_roots(WING, "unsteady", 20.0, box)
+    assert res.count == len(res.roots) and res.rejected == []
+
+
+def test_paper_grid_method_agrees_to_grid_accuracy():
+    aero, U = "quasi_steady", 20.0
+    exact = eigenvalues(WING, aero, U, 3)
+    box = (-60.0, 60.0, 2.0, 200.0)
+    for n, tol in ((100, 1.0), (400, 0.1)):
+        g = grid_roots(WING, aero, U, box, n, n)
+        cell = max((box[1] - box[0]) / n, (box[3] - box[2]) / n)
+        for e in exact:
+            d = np.abs(g - e).min()
+            assert d < tol * cell * 2, (e, d, cell)
+
+
+def test_still_air_eigenvalues_are_natural_frequencies():
+    e = eigenvalues(WING, "steady", 0.0, 6)
+    assert np.allclose(e.imag / (2 * math.pi), natural_frequencies(WING, 6), rtol=1e-10)
+    assert np.abs(e.real).max() < 1e-9 * np.abs(e).max()
+
+
+def test_loci_start_at_still_air_and_match_global_search():
+    lc = loci(WING, "unsteady", np.arange(0.0, 20.01, 2.0), n_modes=4)
+    assert lc.converged.all()
+    assert np.allclose(lc.eta[-1], eigenvalues(WING, "unsteady", 20.0, 4), rtol=1e-9)
+    # unsteady still air includes the apparent mass: slightly below in vacuo
+    f0 = lc.frequency[0]
+    assert np.all(f0 < natural_frequencies(WING, 4)) and np.all(f0 > 0.95 * natural_frequencies(WING, 4))
+    assert np.allclose(lc.damping_ratio[0], 0, atol=1e-9)
+
+
+def test_loci_through_steady_coalescence():
+    """Steady model, ψ = 30°: modes 1 and 2 coalesce near 29.5 m/s and leave the
+    axis as a pair ±σ + iω; tracking keeps both."""
+    lc = loci(WING, "steady", [28.0, 29.0, 29.6, 30.0, 31.0], n_modes=3)
+    a, b = lc.eta[:, 0], lc.eta[:, 1]
+    assert abs(a[0].real) < 1e-9 * abs(a[0]) and abs(a[0] - b[0]) > 1.0
+    assert a[3].real * b[3].real < 0 and abs(a[3].imag - b[3].imag) < 1e-8 * abs(a[3])
+
+
+def test_mode_shape_satisfies_constraints_and_labels():
+    f = natural_frequencies(presets.duke(), 3)
+    labels = []
+    for fk in f:
+        ms = mode_shape(presets.duke(), "steady", 0.0, 2j * math.pi * fk)
+        assert ms.epsilon < 1e-9
+        assert ms.h1[0] == pytest.approx(0, abs=1e-9) and ms.phi2[0] == pytest.approx(0, abs=1e-9)
+        labels.append("bending" if ms.bending_fraction > 0.5 else "torsion")
+    # Section IV: the first torsion lies just above a bending frequency at U = 0
+    assert labels == ["bending", "bending", "torsion"] and f[2] / f[1] < 1.3
+
+
+def test_bad_inputs_name_the_parameter():
+    with pytest.raises(ValueError, match=r"speed = -1.0 is out of range; allowed range \[0, inf\)"):
+        eigenvalues(WING, "steady", -1.0)
+    with pytest.raises(ValueError, match="n = 0 is out of range"):
+        eigenvalues(WING, "steady", 1.0, 0)
+    with pytest.raises(ValueError, match="speeds must be a non-empty ascending"):
+        loci(WING, "steady", [3.0, 1.0])
+    with pytest.raises(ValueError, match="method = 'p-k' is unknown"):
+        eigenvalues(WING, "steady", 1.0, method="p-k")
