@@ -123,8 +123,9 @@ def divergence_speed(wing: Wing, u_max: float, n_scan: int = 400) -> float:
     return brentq(g, us[i], us[i + 1], xtol=1e-12 * us[i + 1], rtol=1e-14)
 
 
-def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool):
-    """Speed in (Ua, Ub) where a mode changes stability, to RTOL; and η there."""
+def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float):
+    """Speed in (Ua, Ub) where a mode changes stability, to RTOL; η there and
+    whether its final Newton converged."""
     def eta_at(U, starts_extra=False):
         t = (U - Ua) / (Ub - Ua)
         start = ea + t * (eb - ea)
@@ -134,40 +135,34 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool):
             starts += [complex(off, start.imag), complex(-off, start.imag)]
         best = None
         for s0 in starts:
-            r = refine(wing, aero, U, s0)
+            r = refine(wing, aero, U, s0, atol=atol)
             e = r.eta if r.eta.imag >= 0 else r.eta.conjugate()
-            if best is None or (r.converged and _state(np.array([e]), aero)[0] == 1):
+            if best is None or (r.converged and (_state(np.array([e]), aero)[0] == 1
+                                                 or not best[1])):
                 best = (e, r.converged)
                 if _state(np.array([e]), aero)[0] == 1:
                     break
         return best
 
-    conv = True
     lo, hi = Ua, Ub
     clean = (ea.real < -NEUTRAL * abs(ea)) if rising else (ea.real > NEUTRAL * abs(ea))
     if clean and aero != "steady":
-        def g(U):
-            nonlocal conv
-            e, c = eta_at(U)
-            conv &= c
-            return e.real
         try:
-            U = brentq(g, lo, hi, xtol=RTOL * 0.1 * hi, rtol=1e-12)
+            U = brentq(lambda u: eta_at(u)[0].real, lo, hi, xtol=RTOL * 0.1 * hi, rtol=1e-12)
             e, c = eta_at(U)
-            return U, e, conv and c
+            return U, e, c
         except ValueError:
             pass                                        # not a clean sign change: bisect
     while hi - lo > RTOL * 0.1 * hi:
         mid = 0.5 * (lo + hi)
-        e, c = eta_at(mid, starts_extra=True)
-        conv &= c
+        e, _ = eta_at(mid, starts_extra=True)
         if (_state(np.array([e]), aero)[0] == 1) == rising:
             hi = mid
         else:
             lo = mid
     U = hi if rising else lo
     e, c = eta_at(U, starts_extra=True)
-    return U, e, conv and c
+    return U, e, c
 
 
 def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
@@ -193,6 +188,7 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
     lc = loci(wing, aero, speeds, n_modes)
     eta = lc.eta
     ok = bool(lc.converged.all())
+    atol = 1e-10 * abs(eta[0]).min()          # for roots through η = 0
     intervals, from_zero = [], []
     for k in range(n_modes):
         st = _state(eta[:, k], aero)
@@ -203,12 +199,12 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
         for i in range(1, len(speeds)):
             if st[i] == 1 and st[i - 1] != 1 and i > 1:
                 U, e, c = _refine_crossing(wing, aero, speeds[i - 1], eta[i - 1, k],
-                                           speeds[i], eta[i, k], rising=True)
+                                           speeds[i], eta[i, k], True, atol)
                 ok &= c
                 onset = (U, e)
             elif st[i] != 1 and st[i - 1] == 1 and onset is not None:
                 U, _, c = _refine_crossing(wing, aero, speeds[i - 1], eta[i - 1, k],
-                                           speeds[i], eta[i, k], rising=False)
+                                           speeds[i], eta[i, k], False, atol)
                 ok &= c
                 intervals.append(Interval(k, onset[0], U, onset[1].imag / (2 * math.pi)))
                 onset = None

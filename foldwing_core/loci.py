@@ -69,12 +69,14 @@ class Tracker:
     steps: int = 0
     halvings: int = 0
     converged: np.ndarray = field(default=None)
+    eta0_scale: float = 1.0          # |η| of the lowest still-air mode, rad/s
 
     @classmethod
     def from_still_air(cls, wing: Wing, aero: str, n: int) -> "Tracker":
         eta = 1j * still_air_roots(wing, aero, n)
         sig = [end_states(wing, aero, 0.0, e)[0] for e in eta]
-        return cls(wing, aero, 0.0, eta, sig, converged=np.ones(n, bool))
+        return cls(wing, aero, 0.0, eta, sig, converged=np.ones(n, bool),
+                   eta0_scale=float(abs(eta[0])))
 
     def _predict(self, U):
         if self.U_prev is None:
@@ -98,7 +100,9 @@ class Tracker:
         accepted (converged, distinct and — if ``strict`` — close to its
         prediction and correlated with its previous shape)."""
         starts = pred if starts is None else starts
-        roots = [refine(self.wing, self.aero, U, starts[k], maxiter=25) for k in range(len(pred))]
+        atol = 1e-10 * abs(self.eta0_scale)
+        roots = [refine(self.wing, self.aero, U, starts[k], maxiter=25, atol=atol)
+                 for k in range(len(pred))]
         eta = np.array([r.eta for r in roots])
         conv = np.array([r.converged for r in roots])
         gaps = self._gaps(pred)

@@ -63,8 +63,11 @@ def residual(wing: Wing, aero: str, U: float, eta) -> np.ndarray:
 
 
 def refine(wing: Wing, aero: str, U: float, eta0: complex, tol: float = TOL,
-           maxiter: int = 60) -> Root:
-    """Newton's method on F from ``eta0`` until |Δη| ≤ tol·|η|.
+           maxiter: int = 60, atol: float = 0.0) -> Root:
+    """Newton's method on F from ``eta0`` until |Δη| ≤ max(tol·|η|, atol).
+
+    ``atol`` (rad/s) matters only for roots at or near η = 0 (divergence),
+    where a relative tolerance cannot be met.
 
     F' comes from a central difference of F with step 1e-7|η|: F is analytic,
     so its truncation error (~1e-14 relative) only slows the last iteration, it
@@ -91,7 +94,7 @@ def refine(wing: Wing, aero: str, U: float, eta0: complex, tol: float = TOL,
         if abs(step) > 0.5 * scale:
             step *= 0.5 * scale / abs(step)
         eta += step
-        if abs(step) <= tol * max(abs(eta), 1e-12):
+        if abs(step) <= max(tol * abs(eta), atol):
             return Root(eta, True, it, abs(step))
         step_prev = step
     return Root(eta, False, maxiter, abs(step))
