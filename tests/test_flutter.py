@@ -17,7 +17,7 @@ def goland():
 def test_goland_flutter_against_literature(goland):
     """Goland & Luke (1948): 137.2 m/s, 70.7 rad/s (Goland's density 1.2256);
     Liska & Dowell (2009) Sec. III.C: 138.0 m/s; exact strip-theory solutions
-    (e.g. Patil, Hodges & Cesnik 2001) ≈ 137.0 m/s, 70.0 rad/s at ρ∞ = 1.225."""
+    ≈ 137.0 m/s, 70.0 rad/s at ρ∞ = 1.225 (as quoted in issue #2)."""
     r = goland
     assert r.kind == "flutter" and r.converged and r.mode == 1
     assert r.speed == pytest.approx(137.0, rel=5e-4)          # 136.950 m/s
