@@ -20,7 +20,7 @@ import numpy as np
 from .aero import check_model
 from .modes import end_states
 from .params import Wing
-from .solve import _check_n, _check_speed, refine, still_air_roots
+from .solve import _check_n, _check_speed, refine_many, still_air_roots
 
 __all__ = ["Loci", "loci", "Tracker"]
 
@@ -74,7 +74,7 @@ class Tracker:
     @classmethod
     def from_still_air(cls, wing: Wing, aero: str, n: int) -> "Tracker":
         eta = 1j * still_air_roots(wing, aero, n)
-        sig = [end_states(wing, aero, 0.0, e)[0] for e in eta]
+        sig = list(end_states(wing, aero, 0.0, eta)[0])
         return cls(wing, aero, 0.0, eta, sig, converged=np.ones(n, bool),
                    eta0_scale=float(abs(eta[0])))
 
@@ -101,8 +101,7 @@ class Tracker:
         prediction and correlated with its previous shape)."""
         starts = pred if starts is None else starts
         atol = 1e-10 * abs(self.eta0_scale)
-        roots = [refine(self.wing, self.aero, U, starts[k], maxiter=25, atol=atol)
-                 for k in range(len(pred))]
+        roots = refine_many(self.wing, self.aero, U, starts, maxiter=25, atol=atol)
         eta = np.array([r.eta for r in roots])
         conv = np.array([r.converged for r in roots])
         gaps = self._gaps(pred)
@@ -114,11 +113,10 @@ class Tracker:
                     ok[i] = ok[j] = False
         sig = list(self.sig)
         if ok.all() and strict:
+            sig = list(end_states(self.wing, self.aero, U, eta)[0])
             for k in range(len(eta)):
-                s, _ = end_states(self.wing, self.aero, U, eta[k])
-                if _mac(s, self.sig[k]) < 0.8 and move[k] > 1e-3 * gaps[k]:
+                if _mac(sig[k], self.sig[k]) < 0.8 and move[k] > 1e-3 * gaps[k]:
                     ok[k] = False
-                sig[k] = s
         return eta, conv, ok, sig
 
     def _split(self, U, pred, ok):
@@ -135,8 +133,8 @@ class Tracker:
                     side = -side
                 trial = self._try(U, pred, starts, strict=False)
                 if trial[2].all():
-                    return trial[0], trial[1], trial[2], [
-                        end_states(self.wing, self.aero, U, e)[0] for e in trial[0]]
+                    return (trial[0], trial[1], trial[2],
+                            list(end_states(self.wing, self.aero, U, trial[0])[0]))
         return None
 
     def advance(self, U_target: float, h_max: float):

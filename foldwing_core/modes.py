@@ -53,14 +53,18 @@ def _evaluate(lam, vec, ell, C, y_star, order=0):
     return A, B
 
 
-def end_states(wing: Wing, aero: str, U: float, eta: complex):
-    """The 24 scaled end states of the null solution (a basis-free mode signature
-    used for tracking by correlation) and the residual σ_min/σ_max."""
-    D, p = boundary_matrix(wing, aero, np.array([eta]), U)
-    C, res = _null_vector(D[0])
-    S0_1, Sl_1, S0_2, Sl_2 = (S[0] for S in p["S"])
-    q = np.concatenate([S0_1 @ C[:6], Sl_1 @ C[:6], S0_2 @ C[6:], Sl_2 @ C[6:]])
-    return q / np.linalg.norm(q), res
+def end_states(wing: Wing, aero: str, U: float, eta):
+    """The 24 scaled end states of the null solution at each ``eta`` (a
+    basis-free mode signature, used for tracking by correlation), unit norm,
+    and the residual σ_min/σ_max.  Vectorised: returns arrays (N, 24), (N,)."""
+    D, p = boundary_matrix(wing, aero, np.atleast_1d(eta), U)
+    _, s, vh = np.linalg.svd(D)
+    C = vh[:, -1, :].conj()                                   # (N, 12)
+    S0_1, Sl_1, S0_2, Sl_2 = p["S"]
+    mv = lambda S, c: np.einsum("nij,nj->ni", S, c)
+    q = np.concatenate([mv(S0_1, C[:, :6]), mv(Sl_1, C[:, :6]),
+                        mv(S0_2, C[:, 6:]), mv(Sl_2, C[:, 6:])], axis=1)
+    return q / np.linalg.norm(q, axis=1, keepdims=True), s[:, -1] / s[:, 0]
 
 
 def mode_shape(wing: Wing, aero: str, speed: float, eta: complex, y=None, n_points: int = 101

@@ -23,7 +23,7 @@ from .aero import check_model
 from .boundary import boundary_matrix, characteristic
 from .params import Wing
 
-__all__ = ["Root", "refine", "residual", "imaginary_axis_roots", "real_axis_roots",
+__all__ = ["Root", "refine", "refine_many", "residual", "imaginary_axis_roots", "real_axis_roots",
            "box_roots", "grid_roots", "eigenvalues", "natural_frequencies",
            "SolverError", "search_box"]
 
@@ -62,12 +62,14 @@ def residual(wing: Wing, aero: str, U: float, eta) -> np.ndarray:
     return s[:, -1] / s[:, 0]
 
 
-def refine(wing: Wing, aero: str, U: float, eta0: complex, tol: float = TOL,
-           maxiter: int = 60, atol: float = 0.0) -> Root:
-    """Newton's method on F from ``eta0`` until |Δη| ≤ max(tol·|η|, atol).
+def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,
+                maxiter: int = 60, atol: float = 0.0) -> list:
+    """Newton's method on F from each of ``eta0`` until |Δη| ≤ max(tol·|η|, atol).
 
-    ``atol`` (rad/s) matters only for roots at or near η = 0 (divergence),
-    where a relative tolerance cannot be met.
+    All starting points iterate in lock-step through one vectorised call of
+    the characteristic function per iteration (the cost is per call, not per
+    point).  ``atol`` (rad/s) matters only for roots at or near η = 0
+    (divergence), where a relative tolerance cannot be met.
 
     F' comes from a central difference of F with step 1e-7|η|: F is analytic,
     so its truncation error (~1e-14 relative) only slows the last iteration, it
@@ -75,29 +77,49 @@ def refine(wing: Wing, aero: str, U: float, eta0: complex, tol: float = TOL,
     cannot throw the iterate across the η-plane (or onto the branch cut).
     At a double root (the steady model's coalescence) Newton is linear with
     ratio 1/2; doubling the step once the ratio is seen restores speed.
+    Returns one :class:`Root` per start.
     """
-    eta = complex(eta0)
-    step_prev = None
+    eta = np.array(np.atleast_1d(eta0), dtype=complex)
+    n = eta.size
+    out = [None] * n
+    step_prev = np.zeros(n, complex)
+    active = np.arange(n)
     for it in range(1, maxiter + 1):
-        scale = max(abs(eta), 1e-3)
+        e = eta[active]
+        scale = np.maximum(np.abs(e), 1e-3)
         h = 1e-7 * scale
-        f = characteristic(wing, aero, np.array([eta, eta + h, eta - h]), U)
+        f = characteristic(wing, aero, np.concatenate([e, e + h, e - h]), U).reshape(3, -1)
         F0, Fp, Fm = np.exp(f - f[0].real)
         dF = (Fp - Fm) / (2 * h)
-        if not np.isfinite(F0) or dF == 0 or not np.isfinite(dF):
-            return Root(eta, False, it, float("inf"))
-        step = -F0 / dF
-        if step_prev is not None and abs(step) > 0:
-            ratio = abs(step) / abs(step_prev)
-            if 0.4 < ratio < 0.6 and abs(np.angle(step / step_prev)) < 0.2:
-                step = 2.0 * step          # multiplicity-2 acceleration
-        if abs(step) > 0.5 * scale:
-            step *= 0.5 * scale / abs(step)
-        eta += step
-        if abs(step) <= max(tol * abs(eta), atol):
-            return Root(eta, True, it, abs(step))
-        step_prev = step
-    return Root(eta, False, maxiter, abs(step))
+        bad = ~(np.isfinite(F0) & np.isfinite(dF) & (dF != 0))
+        with np.errstate(all="ignore"):
+            step = np.where(bad, 0, -F0 / np.where(bad, 1, dF))
+            sp = step_prev[active]
+            ratio = np.abs(step) / np.where(sp == 0, np.inf, np.abs(sp))
+            double = (ratio > 0.4) & (ratio < 0.6) & (np.abs(np.angle(step / np.where(sp == 0, 1, sp))) < 0.2)
+        step = np.where(double, 2.0 * step, step)              # multiplicity-2 acceleration
+        big = np.abs(step) > 0.5 * scale
+        step = np.where(big, step * 0.5 * scale / np.where(big, np.abs(step), 1), step)
+        e = e + step
+        eta[active] = e
+        step_prev[active] = step
+        done = (np.abs(step) <= np.maximum(tol * np.abs(e), atol)) & ~bad
+        for j in np.nonzero(done | bad)[0]:
+            k = active[j]
+            out[k] = Root(complex(e[j]), bool(done[j]), it,
+                          float("inf") if bad[j] else float(abs(step[j])))
+        active = active[~(done | bad)]
+        if active.size == 0:
+            break
+    for k in active:
+        out[k] = Root(complex(eta[k]), False, maxiter, float(abs(step_prev[k])))
+    return out
+
+
+def refine(wing: Wing, aero: str, U: float, eta0: complex, tol: float = TOL,
+           maxiter: int = 60, atol: float = 0.0) -> Root:
+    """Newton's method from one start; see :func:`refine_many`."""
+    return refine_many(wing, aero, U, [eta0], tol, maxiter, atol)[0]
 
 
 def _line_roots(wing, aero, U, xs, z_of_x):
