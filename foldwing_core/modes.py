@@ -98,7 +98,8 @@ def mode_shape(wing: Wing, aero: str, speed: float, eta: complex, y=None, n_poin
     arrays = [h1 / b, phi1, h2 / b, phi2]
     k = int(np.argmax([m.max() if m.size else 0 for m in mags]))
     peak = arrays[k][np.argmax(mags[k])]
-    if peak == 0:
+    zero = peak == 0                     # a trivial solution: no pitch, no plunge
+    if zero:
         peak = 1.0
     # geometric conditions 1-5 at the constrained points, relative to the peak
     r_phi, r_h = _evaluate(lam, vec, ell1, C[:6], np.array([0.0]))
@@ -106,6 +107,8 @@ def mode_shape(wing: Wing, aero: str, speed: float, eta: complex, y=None, n_poin
     o_phi, o_h = _evaluate(lam, vec, ell2, C[6:], np.array([0.0]))
     eps = max(abs(r_h[0]) / b, abs(d_h[0]) / L, abs(r_phi[0]),
               abs(o_h[0] - cs * tip_h[0]) / b, abs(o_phi[0] - cs * tip_phi[0])) / abs(peak)
+    if zero:
+        eps = float("nan")
     # strain-energy split from curvature and twist rate on fine grids
     bf = _bending_fraction(wing, lam, vec, C, ell1, ell2)
     return ModeShape(complex(eta), y1, h1 / peak, phi1 / peak, y2, h2 / peak, phi2 / peak,

@@ -263,7 +263,11 @@ def box_roots(wing: Wing, aero: str, U: float, box, tol: float = TOL,
             r = refine(wing, aero, U, centroid, tol)
             inside = b[0] <= r.eta.real <= b[1] and b[2] <= r.eta.imag <= b[3]
             if r.converged and inside:
-                out.roots.append(r)
+                why = _trivial(wing, aero, U, r.eta)
+                if why:
+                    out.rejected.append((r.eta, why))
+                else:
+                    out.roots.append(r)
                 return
             if depth >= max_depth:
                 out.rejected.append((r.eta, "Newton did not converge inside its box"
@@ -297,6 +301,22 @@ def box_roots(wing: Wing, aero: str, U: float, box, tol: float = TOL,
             out.rejected.append((r.eta, "duplicate of a root found from a neighbouring box"))
     out.roots = uniq
     return out
+
+
+#: The paper's ε test: a true mode meets the geometric conditions 1-5 to
+#: round-off (≈1e-13 of its peak); a spurious root of a badly posed basis does not.
+EPSILON_MAX = 1e-6
+
+
+def _trivial(wing, aero, U, eta) -> str:
+    """Why the root ``eta`` is not a physical mode, or "" if it is."""
+    from .modes import mode_shape          # modes imports boundary only; no cycle
+    ms = mode_shape(wing, aero, U, eta, n_points=9)
+    if not np.isfinite(ms.epsilon):
+        return "trivial: zero pitch and plunge everywhere"
+    if ms.epsilon > EPSILON_MAX:
+        return f"epsilon test: geometric conditions violated by {ms.epsilon:.1e} of the peak"
+    return ""
 
 
 # --------------------------------------------------------------------------- the paper's grid

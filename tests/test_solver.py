@@ -90,3 +90,13 @@ def test_bad_inputs_name_the_parameter():
         loci(WING, "steady", [3.0, 1.0])
     with pytest.raises(ValueError, match="method = 'p-k' is unknown"):
         eigenvalues(WING, "steady", 1.0, method="p-k")
+
+
+def test_epsilon_test_rejects_a_non_mode():
+    """The paper's ε test: a true root passes; a point that is no root fails and
+    the reason is reported."""
+    from foldwing_core.solve import _trivial
+    e = eigenvalues(WING, "unsteady", 20.0, 2)
+    assert _trivial(WING, "unsteady", 20.0, e[1]) == ""
+    why = _trivial(WING, "unsteady", 20.0, e[1] * (1 + 1e-2))
+    assert why.startswith("epsilon test: geometric conditions violated by")
