@@ -1,7 +1,7 @@
 """Eigenvalue loci against airspeed, tracked from still air (docs/model.md §7).
 
 Each mode starts at its still-air root η = iω_k (U = 0, exact on the imaginary
-axis) and is continued in U∞: a secant predictor from the last two accepted
+axis) and is continued in U∞: a quadratic predictor from the last three accepted
 points, Newton as corrector, and step halving whenever a step is doubtful —
 Newton failed, two modes landed on one root, a mode moved by more than a
 fraction of its distance to its neighbours, or its end-state signature (the
@@ -66,6 +66,8 @@ class Tracker:
     sig: list
     U_prev: float | None = None
     eta_prev: np.ndarray | None = None
+    U_prev2: float | None = None
+    eta_prev2: np.ndarray | None = None
     steps: int = 0
     halvings: int = 0
     converged: np.ndarray = field(default=None)
@@ -79,10 +81,19 @@ class Tracker:
                    eta0_scale=float(abs(eta[0])))
 
     def _predict(self, U):
+        """Quadratic extrapolation through the last three accepted points
+        (secant with two, constant with one); a mode just through a
+        coalescence (square-root branch) is caught by the step control."""
         if self.U_prev is None:
             return self.eta.copy()
-        slope = (self.eta - self.eta_prev) / (self.U - self.U_prev)
-        return self.eta + slope * (U - self.U)
+        lin = self.eta + (self.eta - self.eta_prev) / (self.U - self.U_prev) * (U - self.U)
+        if self.U_prev2 is None or not self.converged.all():
+            return lin
+        u0, u1, u2 = self.U, self.U_prev, self.U_prev2
+        e0, e1, e2 = self.eta, self.eta_prev, self.eta_prev2
+        return (e0 * (U - u1) * (U - u2) / ((u0 - u1) * (u0 - u2))
+                + e1 * (U - u0) * (U - u2) / ((u1 - u0) * (u1 - u2))
+                + e2 * (U - u0) * (U - u1) / ((u2 - u0) * (u2 - u1)))
 
     def _gaps(self, eta):
         """Distance from each mode to its nearest neighbour or its own mirror image."""
@@ -158,6 +169,7 @@ class Tracker:
                 h *= 0.5
                 self.halvings += 1
             eta, conv, ok, sig = trial
+            self.U_prev2, self.eta_prev2 = self.U_prev, self.eta_prev
             self.U_prev, self.eta_prev = self.U, self.eta
             self.U, self.eta, self.sig, self.converged = U, eta, sig, conv & ok
             self.steps += 1

@@ -122,13 +122,27 @@ def refine(wing: Wing, aero: str, U: float, eta0: complex, tol: float = TOL,
     return refine_many(wing, aero, U, [eta0], tol, maxiter, atol)[0]
 
 
-def _line_roots(wing, aero, U, xs, z_of_x):
-    """Roots along a line where F is real: sign changes on ``xs`` refined by Brent."""
+def _line_roots(wing, aero, U, xs, imaginary: bool):
+    """Roots along a line where F is real: sign changes on ``xs``, then Newton
+    (all brackets at once) from the secant estimate; Brent where Newton leaves
+    its bracket.  Newton stays on the line: F' is along it by symmetry.
+    The line is η = i·x (``imaginary``) or η = x."""
+    z_of_x = (lambda x: 1j * np.asarray(x)) if imaginary else (lambda x: np.asarray(x) + 0j)
     f = characteristic(wing, aero, z_of_x(xs), U)
     s = np.sign(np.cos(f.imag))
+    idx = np.nonzero(s[:-1] * s[1:] < 0)[0]
+    if len(idx) == 0:
+        return np.array([])
+    ga = np.cos(f.imag[idx])
+    gb = np.cos(f.imag[idx + 1]) * np.exp(np.clip(f.real[idx + 1] - f.real[idx], -600, 600))
+    x0 = xs[idx] - ga * (xs[idx + 1] - xs[idx]) / (gb - ga)
     roots = []
-    for i in np.nonzero(s[:-1] * s[1:] < 0)[0]:
+    for i, r in zip(idx, refine_many(wing, aero, U, z_of_x(x0), tol=1e-13, maxiter=30)):
         a, b = xs[i], xs[i + 1]
+        x = r.eta.imag if imaginary else r.eta.real
+        if r.converged and a <= x <= b:
+            roots.append(x)
+            continue
         ref = f[i].real
 
         def g(x, ref=ref):
@@ -144,10 +158,10 @@ def imaginary_axis_roots(wing: Wing, aero: str, omega_max: float, U: float = 0.0
 
     Valid where F is real on the imaginary axis, i.e. at U = 0 for every model
     (F is then a real function of η²).  The scan is geometric from 1e-4·ω_max
-    with ``n_scan`` points (relative spacing ~0.2 %), then Brent to 1e-14.
+    with ``n_scan`` points (relative spacing ~0.2 %), then Newton to 1e-13.
     """
     xs = np.geomspace(1e-4 * omega_max, omega_max, n_scan)
-    return _line_roots(wing, aero, U, xs, lambda x: 1j * np.asarray(x))
+    return _line_roots(wing, aero, U, xs, imaginary=True)
 
 
 def real_axis_roots(wing: Wing, aero: str, U: float, x_min: float, x_max: float,
@@ -158,7 +172,7 @@ def real_axis_roots(wing: Wing, aero: str, U: float, x_min: float, x_max: float,
         x_min = max(x_min, 1e-9 * x_max)
     xs = np.linspace(x_min, x_max, n_scan)
     xs = xs[xs != 0.0]
-    return _line_roots(wing, aero, U, xs, lambda x: np.asarray(x) + 0j)
+    return _line_roots(wing, aero, U, xs, imaginary=False)
 
 
 def _uniform_cantilever_guess(wing: Wing, n: int) -> float:
