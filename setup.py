@@ -26,9 +26,9 @@ setup(
         ("share/" + package_name + "/config", glob("config/*")),
     ],
     python_requires=">=3.10",
-    install_requires=["numpy>=1.24", "scipy>=1.10"],
+    install_requires=["numpy>=1.24", "scipy>=1.10", "pyyaml>=5.1"],
     extras_require={
-        "test": ["pytest>=7", "hypothesis>=6"],
+        "test": ["pytest>=7", "hypothesis>=6", "matplotlib>=3.6", "pyyaml>=5.1"],
         "plot": ["matplotlib>=3.6"],
     },
     zip_safe=True,
@@ -38,7 +38,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "foldwing = foldwing_core.__main__:main",
+            "foldwing = foldwing_core.cli:main",
         ],
     },
 )
