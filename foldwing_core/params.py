@@ -96,8 +96,8 @@ class Wing:
                                              allow_inf=True))
         # The sectional mass matrix [[m, S_y], [S_y, I_y]] must be positive definite
         # (radius of gyration about the CM real); otherwise the kinetic energy is indefinite.
-        if self.S_y ** 2 >= self.m * self.I_y:
-            bound = math.sqrt(self.m * self.I_y)
+        bound = math.sqrt(self.m * self.I_y)
+        if abs(self.S_y) >= bound:          # not S_y² ≥ m·I_y: that overflows for huge S_y
             raise ValueError(f"S_y = {self.S_y!r} is out of range; allowed range "
                              f"(-{bound:g}, {bound:g}) = ±sqrt(m·I_y)")
 

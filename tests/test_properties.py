@@ -1,0 +1,57 @@
+"""Property-based checks of the core over random wings (hypothesis)."""
+import math
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from foldwing_core import Wing, eigenvalues, natural_frequencies, presets
+from foldwing_core.solve import residual
+
+BASE = presets.duke()
+
+wings = st.builds(
+    lambda fm, fs, fi, fe, fg, fk, psi, r1, a: BASE.replace(
+        m=BASE.m * fm, S_y=BASE.S_y * fs, I_y=BASE.I_y * fi, EI=BASE.EI * fe, GJ=BASE.GJ * fg,
+        k=BASE.k * fk, psi=psi, l1=0.27 * r1, l2=0.27 * (1 - r1), a=a),
+    st.floats(0.5, 2.0), st.floats(-1.0, 3.0), st.floats(0.7, 2.0), st.floats(0.3, 3.0),
+    st.floats(0.3, 3.0), st.floats(0.1, 100.0), st.floats(0.0, math.pi / 2),
+    st.floats(0.2, 0.8), st.floats(-0.5, 0.5))
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(wing=wings, aero=st.sampled_from(["steady", "quasi_steady", "unsteady"]),
+       speed=st.floats(0.0, 20.0))
+def test_roots_have_small_residual_and_conjugates(wing, aero, speed):
+    eta = eigenvalues(wing, aero, speed, 3)
+    assert np.all(eta.imag >= 0) and np.all(np.isfinite(eta))
+    assert residual(wing, aero, speed, eta).max() < 1e-8
+    off_cut = (eta.imag > 0) | (eta.real > 0)     # the unsteady model's cut is η < 0
+    assert residual(wing, aero, speed, eta[off_cut].conj()).max() < 1e-8
+
+
+@settings(max_examples=10, deadline=None)
+@given(wing=wings)
+def test_still_air_frequencies_positive_and_sorted(wing):
+    f = natural_frequencies(wing, 4)
+    assert np.all(f > 0) and np.all(np.diff(f) > 0)
+    e = eigenvalues(wing, "steady", 0.0, 4)
+    assert np.allclose(e.imag / (2 * math.pi), f, rtol=1e-9)
+
+
+FIELDS = ["c", "l1", "l2", "m", "I_y", "EI", "GJ", "k"]
+
+
+@settings(max_examples=40, deadline=None)
+@given(field=st.sampled_from(FIELDS + ["psi", "a", "rho_inf", "S_y"]),
+       value=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=3)))
+def test_invalid_wings_raise_value_error_naming_the_field(field, value):
+    try:
+        w = BASE.replace(**{field: value})
+    except ValueError as exc:
+        assert str(exc).startswith(f"{field} = ")
+        return
+    # accepted: then it must really be valid
+    assert isinstance(w, Wing)
+    x = getattr(w, field)
+    assert (math.isfinite(x) or (field == "k" and x == math.inf))
