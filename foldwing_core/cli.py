@@ -19,6 +19,7 @@ import json
 import math
 import os
 import sys
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -810,6 +811,15 @@ def _document(args, rep: Report) -> dict:
 def main(argv=None) -> int:
     """Run ``foldwing`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     args = build_parser().parse_args(argv)
+    with warnings.catch_warnings():
+        # The core evaluates log F where F can be exactly 0 (log 0 = -inf is then the
+        # right answer) and numpy warns; the converged flags and residuals are the real
+        # check, so keep stderr for the user (forked sweep workers inherit the filter).
+        warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"foldwing_core\.")
+        return _run(args)
+
+
+def _run(args) -> int:
     try:
         rep = args.run(args)
         if args.csv:
