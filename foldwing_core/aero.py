@@ -36,10 +36,15 @@ def theodorsen(eta_bar) -> np.ndarray:
     """
     z = np.asarray(eta_bar, dtype=complex)
     out = np.ones_like(z)
-    nz = z != 0
-    k0 = kve(0, z[nz])
-    k1 = kve(1, z[nz])
-    out[nz] = k1 / (k0 + k1)
+    # |η̄| > 1e8 (U∞ → 0, or η̄ overflowed to inf): the asymptotic series
+    # K0/K1 = 1 - 1/(2z) + O(z⁻²) gives D = 1/2 + 1/(8z) to round-off.
+    big = ~np.isfinite(z) | (np.abs(z) > 1e8)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out[big] = 0.5 + np.where(np.isfinite(z[big]), 0.125 / z[big], 0.0)
+    mid = (z != 0) & ~big
+    k0 = kve(0, z[mid])
+    k1 = kve(1, z[mid])
+    out[mid] = k1 / (k0 + k1)
     return out
 
 
@@ -64,7 +69,8 @@ def load_coefficients(aero: str, eta, U: float, c: float, a: float, rho: float):
     if aero == "quasi_steady":
         return zero + q_l * U, q_l * eta, zero + q_m * U, q_m * eta
     # unsteady: w_3/4 = ḣ + Uα + (c/2)(½-a)α̇ is the downwash the circulation sees
-    D = theodorsen(eta * c / (2.0 * U)) if U > 0 else np.full_like(eta, 0.5)
+    with np.errstate(over="ignore", invalid="ignore"):      # U → 0: η̄ → ∞ is handled
+        D = theodorsen(eta * c / (2.0 * U)) if U > 0 else np.full_like(eta, 0.5)
     e2 = eta * eta
     circ_A = U + 0.5 * c * (0.5 - a) * eta        # coefficient of A in w_3/4
     L_A = -np.pi / 8 * rho * c ** 3 * a * e2 + np.pi / 4 * rho * c * c * U * eta \

@@ -99,7 +99,8 @@ class Wing:
         bound = math.sqrt(self.m * self.I_y)
         if abs(self.S_y) >= bound:          # not S_y² ≥ m·I_y: that overflows for huge S_y
             raise ValueError(f"S_y = {self.S_y!r} is out of range; allowed range "
-                             f"(-{bound:g}, {bound:g}) = ±sqrt(m·I_y)")
+                             f"(-{bound:g}, {bound:g}) = ±sqrt(m·I_y) with m = {self.m:g}, "
+                             f"I_y = {self.I_y:g}")
 
     @property
     def span(self) -> float:

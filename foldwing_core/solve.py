@@ -241,6 +241,22 @@ def _winding(z, d):
     return n, centroid
 
 
+def _moment_roots(z, d, n):
+    """Approximate the n roots inside a contour from its power sums
+    s_p = (1/2πi)∮ w^p F'/F dw (Delves & Lyness 1967), in coordinates w centred
+    and scaled on the contour for conditioning, via Newton's identities."""
+    mid = 0.5 * (z[:-1] + z[1:])
+    c0 = mid.mean()
+    r = np.abs(mid - c0).max()
+    w = (mid - c0) / r
+    s = [(w ** p * d).sum() / (2j * math.pi) for p in range(1, n + 1)]
+    e = [1.0 + 0j]
+    for k in range(1, n + 1):
+        e.append(sum((-1) ** (i - 1) * e[k - i] * s[i - 1] for i in range(1, k + 1)) / k)
+    coeffs = [(-1) ** k * e[k] for k in range(n + 1)]
+    return c0 + r * np.roots(coeffs)
+
+
 @dataclass
 class BoxResult:
     """Roots found in a box and what was rejected, with the reason."""
@@ -251,13 +267,15 @@ class BoxResult:
 
 
 def box_roots(wing: Wing, aero: str, U: float, box, tol: float = TOL,
-              max_depth: int = 14) -> BoxResult:
+              max_depth: int = 30) -> BoxResult:
     """Every root of F inside ``box = (re_min, re_max, im_min, im_max)`` (rad/s).
 
     The argument principle counts the roots of the analytic F in the box; a box
     with one root is solved by Newton from the contour-integral centroid
-    (1/2πi)∮ η F'/F dη, a box with more is split along its longer side, at a
-    slightly off-centre line so that no split line runs through a root twice.
+    (1/2πi)∮ η F'/F dη, a box with 2–4 by Newton from the roots of the
+    contour's power sums (accepted only if all converge, distinct and inside);
+    otherwise a box is split along its longer side, at a slightly off-centre
+    line so that no split line runs through a root twice.
     """
     out = BoxResult()
 
@@ -286,6 +304,17 @@ def box_roots(wing: Wing, aero: str, U: float, box, tol: float = TOL,
             if depth >= max_depth:
                 out.rejected.append((r.eta, "Newton did not converge inside its box"
                                      if not r.converged else "Newton left its box"))
+                return
+        if 2 <= n <= 4:
+            # a tight cluster (close modes) would need many splits: try the
+            # contour's power sums first, and keep them only if all n are sound
+            rs = refine_many(wing, aero, U, _moment_roots(z, d, n), tol)
+            etas = [r.eta for r in rs]
+            good = all(r.converged and b[0] <= r.eta.real <= b[1] and b[2] <= r.eta.imag <= b[3]
+                       for r in rs) and all(abs(etas[i] - etas[j]) > 1e-8 * abs(etas[i])
+                                            for i in range(n) for j in range(i))
+            if good and not any(_trivial(wing, aero, U, e) for e in etas):
+                out.roots.extend(rs)
                 return
         if depth >= max_depth:
             out.rejected.append((centroid, f"{n} roots unresolved at maximum depth"))

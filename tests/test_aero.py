@@ -53,3 +53,20 @@ def test_steady_moment_is_lift_at_quarter_chord():
 def test_bad_model_name():
     with pytest.raises(ValueError, match="aero = 'potential' is unknown; allowed: steady"):
         load_coefficients("potential", np.array([1j]), 1.0, 1.0, 0.0, 1.0)
+
+
+def test_D_asymptotic_branch_is_continuous():
+    # the switch to D = 1/2 + 1/(8z) at |z| = 1e8 is seamless, and z = inf is handled
+    for arg in (0.3, 1.2, 2.9):
+        z = 1e8 * np.exp(1j * arg)
+        assert abs(theodorsen(z * (1 - 1e-9)) - theodorsen(z * (1 + 1e-9))) < 1e-15
+    assert theodorsen(np.array([complex(np.inf, np.inf)]))[0] == 0.5
+
+
+def test_vanishing_airspeed_is_still_air():
+    # U∞ = 1e-308 m/s: η̄ overflows; the loads are those of U = 0 to round-off
+    eta = np.array([3 + 100j])
+    tiny = load_coefficients("unsteady", eta, 1e-308, 0.08, 0.0, 1.225)
+    zero = load_coefficients("unsteady", eta, 0.0, 0.08, 0.0, 1.225)
+    for x, y in zip(tiny, zero):
+        assert np.allclose(x, y, rtol=1e-14, atol=1e-300)

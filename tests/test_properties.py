@@ -49,7 +49,10 @@ def test_invalid_wings_raise_value_error_naming_the_field(field, value):
     try:
         w = BASE.replace(**{field: value})
     except ValueError as exc:
-        assert str(exc).startswith(f"{field} = ")
+        msg = str(exc)
+        # m and I_y also bound S_y: a tiny m may be reported as S_y out of range
+        coupled = field in ("m", "I_y") and msg.startswith("S_y = ") and f"{field} = " in msg
+        assert msg.startswith(f"{field} = ") or coupled
         return
     # accepted: then it must really be valid
     assert isinstance(w, Wing)

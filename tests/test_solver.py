@@ -100,3 +100,15 @@ def test_epsilon_test_rejects_a_non_mode():
     assert _trivial(WING, "unsteady", 20.0, e[1]) == ""
     why = _trivial(WING, "unsteady", 20.0, e[1] * (1 + 1e-2))
     assert why.startswith("epsilon test: geometric conditions violated by")
+
+
+def test_close_pair_of_modes_is_resolved():
+    """Two modes 0.3 % apart (found by the property test): the box search
+    resolves them from the contour's power sums instead of losing both."""
+    from foldwing_core import Wing
+    w = Wing(c=0.08, l1=0.06328125, l2=0.20671875, m=0.07608, S_y=0.0, I_y=6.67845e-05,
+             EI=0.343530899, GJ=0.384071813, a=0.0, k=3.85, psi=1.0)
+    f = natural_frequencies(w, 4)
+    assert f[3] / f[2] - 1 < 4e-3
+    e = eigenvalues(w, "steady", 0.0, 4)
+    assert np.allclose(e.imag / (2 * math.pi), f, rtol=1e-10)
