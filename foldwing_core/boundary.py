@@ -118,7 +118,8 @@ def characteristic_tm(wing: Wing, aero: str, eta, U: float) -> np.ndarray:
     D = np.concatenate([R[:, :, IN0:INL] + R[:, :, INL:OUT0] @ P1,
                         R[:, :, OUT0:OUTL] + R[:, :, OUTL:] @ P2], axis=-1)
     sign, logabs = np.linalg.slogdet(D)
-    return logabs + np.log(sign)
+    with np.errstate(divide="ignore"):          # an exact root: log F = -inf
+        return logabs + np.log(sign)
 
 
 def characteristic(wing: Wing, aero: str, eta, U: float) -> np.ndarray:
