@@ -46,12 +46,13 @@ class CLIError(ValueError):
 
 
 # =========================================================================== parsing helpers
-def parse_grid(text: str, option: str, unit: str) -> np.ndarray:
+def parse_grid(text: str, option: str, unit: str, example: str = "30, 0,30,60 or 0:90:5"
+               ) -> np.ndarray:
     """``'30'``, ``'0,30,60'`` or ``'start:stop:step'`` (stop included) → array.
 
-    ``option`` and ``unit`` only word the error message.
+    ``option``, ``unit`` and ``example`` only word the error message.
     """
-    spec = f"expected e.g. 30, 0,30,60 or 0:90:5 ({unit})"
+    spec = f"expected e.g. {example} ({unit})"
     try:
         if ":" in text:
             parts = [float(v) for v in text.split(":")]
@@ -374,7 +375,7 @@ def _add_eig(sub, common):
 # =========================================================================== loci
 def _loci_speeds(args) -> np.ndarray:
     if args.speeds is not None:
-        return parse_grid(args.speeds, "--speeds", "m/s")
+        return parse_grid(args.speeds, "--speeds", "m/s", "0:60:0.5 or 0,10,20")
     if not (math.isfinite(args.u_max) and args.u_max > 0):
         raise CLIError(f"--u-max = {args.u_max:g} m/s is out of range; allowed range (0, inf)")
     return np.linspace(0.0, args.u_max, 121)
