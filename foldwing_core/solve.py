@@ -153,14 +153,14 @@ def _line_roots(wing, aero, U, xs, imaginary: bool):
 
 
 def imaginary_axis_roots(wing: Wing, aero: str, omega_max: float, U: float = 0.0,
-                         n_scan: int = 4000) -> np.ndarray:
+                         n_scan: int = 5000) -> np.ndarray:
     """ω > 0 (rad/s, ascending) with F(iω) = 0 up to ``omega_max``.
 
     Valid where F is real on the imaginary axis, i.e. at U = 0 for every model
-    (F is then a real function of η²).  The scan is geometric from 1e-4·ω_max
-    with ``n_scan`` points (relative spacing ~0.2 %), then Newton to 1e-13.
+    (F is then a real function of η²).  The scan is geometric from 1e-6·ω_max
+    with ``n_scan`` points (relative spacing ~0.28 %), then Newton to 1e-13.
     """
-    xs = np.geomspace(1e-4 * omega_max, omega_max, n_scan)
+    xs = np.geomspace(1e-6 * omega_max, omega_max, n_scan)
     return _line_roots(wing, aero, U, xs, imaginary=True)
 
 
@@ -185,12 +185,28 @@ def _uniform_cantilever_guess(wing: Wing, n: int) -> float:
 
 
 def still_air_roots(wing: Wing, aero: str, n: int) -> np.ndarray:
-    """The first ``n`` still-air (U = 0) frequencies ω (rad/s) of the model."""
+    """The first ``n`` still-air (U = 0) frequencies ω (rad/s) of the model.
+
+    The sign-change scan cannot see two roots inside one scan interval, so the
+    argument principle counts the roots in a box around the axis; if the
+    counts differ, the box search (which resolves close pairs) takes over.
+    """
     omega_max = 2.0 * _uniform_cantilever_guess(wing, n)
     for _ in range(12):
         w = imaginary_axis_roots(wing, aero, omega_max)
         if len(w) >= n:
-            return w[:n]
+            lo, hi = 1e-6 * omega_max, 0.5 * (w[n - 1] + (w[n] if len(w) > n else omega_max))
+            # still air is conservative: every root is on the imaginary axis, so a
+            # wide box (cheap to sample) holds exactly the axis roots below hi
+            box = (-0.25 * hi, 0.25 * hi, lo, hi)
+            z, d, ok = _contour(wing, aero, 0.0, box)
+            count = int(round(_winding(z, d)[0]))
+            if ok and count == n:
+                return w[:n]
+            res = box_roots(wing, aero, 0.0, box)
+            w = np.sort([r.eta.imag for r in res.roots])
+            if len(w) >= n:
+                return w[:n]
         omega_max *= 2.0
     raise SolverError(f"found only {len(w)} of n = {n} still-air modes below {omega_max:g} rad/s")
 
@@ -208,21 +224,28 @@ def _check_n(n) -> int:
 
 
 # --------------------------------------------------------------------------- argument principle
-def _contour(wing, aero, U, corners, n0=24, max_pts=6000):
-    """Adaptive samples of log F around the rectangle; returns (z, logF) closed.
+def _contour(wing, aero, U, corners, n0=24, max_pts=8000):
+    """Adaptive samples of log F around the rectangle; returns (z, Δlog F, ok).
 
-    Samples are added until consecutive arguments differ by < π/4, which makes
-    the winding number unambiguous (a jump of π/4 cannot be mistaken for 2π).
+    Samples are added until consecutive arguments differ by < π/4 and log|F|
+    by < 1.  The argument test alone is blind to a *pair* of roots passing
+    close to an edge (their 2π wraps to 0); the modulus test sees the dip.
+    The initial spacing is at most a quarter of the shorter side, for the
+    same reason in thin boxes.
     """
     x0, x1, y0, y1 = corners
     pts = [complex(x0, y0), complex(x1, y0), complex(x1, y1), complex(x0, y1), complex(x0, y0)]
-    t = np.linspace(0.0, 1.0, n0, endpoint=False)
-    z = np.concatenate([a + (b - a) * t for a, b in zip(pts[:-1], pts[1:])] + [np.array([pts[0]])])
+    short = min(x1 - x0, y1 - y0)
+    z = [pts[0]]
+    for a, b in zip(pts[:-1], pts[1:]):
+        m = int(min(max(n0, math.ceil(4 * abs(b - a) / short)), max_pts // 4))
+        z.append(a + (b - a) * np.linspace(0.0, 1.0, m + 1)[1:])
+    z = np.concatenate([np.atleast_1d(v) for v in z])
     f = characteristic(wing, aero, z, U)
     while True:
         d = np.diff(f)
         jump = np.abs(np.angle(np.exp(1j * d.imag)))
-        bad = np.nonzero(jump > math.pi / 4)[0]
+        bad = np.nonzero((jump > math.pi / 4) | (np.abs(d.real) > 1.0))[0]
         if len(bad) == 0 or len(z) > max_pts:
             break
         mid = 0.5 * (z[bad] + z[bad + 1])

@@ -112,3 +112,20 @@ def test_close_pair_of_modes_is_resolved():
     assert f[3] / f[2] - 1 < 4e-3
     e = eigenvalues(w, "steady", 0.0, 4)
     assert np.allclose(e.imag / (2 * math.pi), f, rtol=1e-10)
+
+
+def test_still_air_pair_closer_than_the_scan_is_found():
+    """Two still-air modes 0.05 % apart fall in one scan interval (no sign
+    change); the argument-principle count catches it and the box search
+    resolves both."""
+    from foldwing_core import Wing
+    from foldwing_core.solve import still_air_roots
+    # S_y = 0, ψ = 0, rigid: bending and torsion decouple; tune GJ so that the
+    # first torsion sits 0.05 % above the second bending
+    base = Wing(c=0.1, l1=0.4, l2=0.6, m=2.0, S_y=0.0, I_y=0.01, EI=100.0, GJ=50.0)
+    w_b2 = 4.694091132974174 ** 2 * math.sqrt(100.0 / 2.0)
+    GJ = (w_b2 * 1.0005 * 2 / math.pi) ** 2 * 0.01
+    w = base.replace(GJ=GJ)
+    roots = still_air_roots(w, "steady", 3)
+    assert roots[1] == pytest.approx(w_b2, rel=1e-10)
+    assert roots[2] == pytest.approx(w_b2 * 1.0005, rel=1e-10)
