@@ -27,7 +27,10 @@ __all__ = ["Loci", "loci", "Tracker"]
 
 @dataclass(frozen=True)
 class Loci:
-    """Tracked eigenvalues: ``eta[i, k]`` (rad/s) of mode k at ``speeds[i]`` (m/s).
+    """Tracked eigenvalues: ``eta[i, k]`` (rad/s, Im ≥ 0) of mode k at ``speeds[i]`` (m/s).
+
+    Two modes that merged into one complex pair (e.g. two real roots meeting
+    on the real axis) both report the upper root of that pair.
 
     ``converged[i, k]`` is False where Newton did not reach the tolerance (the
     value is then the last iterate).  ``steps`` counts accepted continuation
@@ -196,6 +199,9 @@ def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = 
     out = np.empty((len(speeds), n_modes), complex)
     conv = np.empty((len(speeds), n_modes), bool)
     for i, U in enumerate(speeds):
-        out[i] = tr.advance(U, h_max)
+        eta = tr.advance(U, h_max)
+        # a mode may be continued through the real axis into Im η < 0; its
+        # conjugate is the root in the upper half-plane that the paper plots
+        out[i] = np.where(eta.imag < 0, eta.conj(), eta)
         conv[i] = tr.converged
     return Loci(aero, speeds, out, conv, tr.steps, tr.halvings)

@@ -129,3 +129,11 @@ def test_still_air_pair_closer_than_the_scan_is_found():
     roots = still_air_roots(w, "steady", 3)
     assert roots[1] == pytest.approx(w_b2, rel=1e-10)
     assert roots[2] == pytest.approx(w_b2 * 1.0005, rel=1e-10)
+
+
+def test_loci_report_the_upper_half_plane():
+    """Quasi-steady, ψ = 30°: mode 0 reaches the real axis near 21 m/s and a
+    pair later leaves it; every reported η has Im ≥ 0 and is a root."""
+    lc = loci(WING, "quasi_steady", np.arange(0.0, 60.01, 2.0), n_modes=3)
+    assert np.all(lc.eta.imag >= 0)
+    assert residual(WING, "quasi_steady", 60.0, lc.eta[-1]).max() < 1e-9
