@@ -97,7 +97,8 @@ def base_wing(args):
     if args.wing is not None:
         wing, source = load_wing(args.wing), f"file:{args.wing}"
     else:
-        wing, source = presets.by_name(args.preset), f"preset:{args.preset}"
+        name = args.preset or "duke"
+        wing, source = presets.by_name(name), f"preset:{name}"
     if not args.set:
         return wing, source
     record = wing_to_record(wing)
@@ -756,7 +757,9 @@ class _Parser(argparse.ArgumentParser):
 def _common() -> argparse.ArgumentParser:
     c = _Parser(add_help=False)
     src = c.add_mutually_exclusive_group()
-    src.add_argument("--preset", default="duke", choices=sorted(presets.PRESETS),
+    # default None, not "duke": argparse skips the exclusion check for a value that
+    # *is* the default object, so "--preset duke --wing F" could slip through
+    src.add_argument("--preset", default=None, choices=sorted(presets.PRESETS),
                      help="a named wing (default duke)")
     src.add_argument("--wing", metavar="FILE",
                      help="wing file, .yaml/.yml or .json (schema: docs/cli.md)")

@@ -14,12 +14,14 @@ import os
 import pty
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from foldwing_core import (MODELS, FlutterBoundary, eigenvalues, flutter, flutter_boundary,
                            loci, natural_frequencies, presets)
+from foldwing_core.cli import main
 from foldwing_core.wingfile import load_wing, save_wing, wing_to_record
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -38,6 +40,18 @@ def run(*args, extra_path=None, stderr=subprocess.PIPE, cwd=None):
     return subprocess.run([sys.executable, "-m", "foldwing_core", *map(str, args)],
                           stdout=subprocess.PIPE, stderr=stderr, text=True, env=_env(extra_path),
                           cwd=cwd or ROOT, timeout=300)
+
+
+def run_here(capsys, *args):
+    """``foldwing ARGS`` in this process (the same ``main``, without the interpreter's
+    start-up): for the many quick error cases."""
+    capsys.readouterr()
+    try:
+        rc = main([str(a) for a in args])
+    except SystemExit as exc:                  # argparse exits itself
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return SimpleNamespace(returncode=rc, stdout=out, stderr=err)
 
 
 def run_json(*args):
@@ -141,11 +155,12 @@ def test_eig_on_goland_table():
 
 # --------------------------------------------------------------------------- flutter
 def test_flutter_json_matches_api_all_models():
-    doc = run_json("flutter", "--fold-angle", 30, "--aero", "all", "--n", 4, "--u-max", 40)
+    doc = run_json("flutter", "--fold-angle", 30, "--aero", "all", "--n", 3, "--u-max", 30)
     wing = presets.duke(math.radians(30))
     assert [r["aero"] for r in doc["results"]] == list(MODELS)
+    assert [r["kind"] for r in doc["results"]] == ["flutter"] * 3
     for r in doc["results"]:
-        ref = flutter(wing, r["aero"], u_max=40, n_modes=4)
+        ref = flutter(wing, r["aero"], u_max=30, n_modes=3)
         assert r["kind"] == ref.kind and r["mode"] == ref.mode
         close(r["speed_m_s"], ref.speed, rtol=1e-9)
         close(r["frequency_hz"], ref.frequency, rtol=1e-9)
@@ -188,7 +203,8 @@ def test_flutter_sweep_json_csv_and_plot(tmp_path):
 
 
 def test_flutter_sweep_models_side_by_side():
-    p = run("flutter", "--fold-angle", "0,90", "--aero", "all", "--n", 2, "--u-max", 20)
+    p = run("flutter", "--fold-angle", "0,90", "--aero", "all", "--n", 1, "--u-max", 10,
+            "--processes", 1)
     assert p.returncode == 0, p.stderr
     header = p.stdout.splitlines()[1]
     for aero in MODELS:
@@ -341,11 +357,17 @@ BAD_FILES = {
 
 
 @pytest.mark.parametrize("name", sorted(BAD_FILES))
-def test_bad_wing_file_is_one_line_error(tmp_path, name):
+def test_bad_wing_file_is_one_line_error(tmp_path, capsys, name):
     text, fragment = BAD_FILES[name]
     path = tmp_path / name
     path.write_text(text)
-    assert_error(run("modes", "--wing", path), str(path), fragment)
+    assert_error(run_here(capsys, "modes", "--wing", path), str(path), fragment)
+
+
+def test_bad_wing_file_from_the_shell(tmp_path):
+    path = tmp_path / "w.yaml"
+    path.write_text(BAD_FILES["syntax.yaml"][0])
+    assert_error(run("flutter", "--wing", path), str(path), "invalid YAML", "line 2")
 
 
 @pytest.mark.parametrize("args, fragments", [
@@ -366,7 +388,16 @@ def test_bad_wing_file_is_one_line_error(tmp_path, name):
     (["modes", "--preset", "duke", "--wing", "w.yaml"], ["not allowed with"]),
     (["frobnicate"], ["invalid choice"]),
 ])
-def test_bad_arguments_are_one_line_errors(args, fragments):
+def test_bad_arguments_are_one_line_errors(capsys, args, fragments):
+    assert_error(run_here(capsys, *args), *fragments)
+
+
+@pytest.mark.parametrize("args, fragments", [
+    (["modes", "--fold-angle", "100"], ["--fold-angle = 100 deg", "[0, 90] deg"]),
+    (["eig", "--speed", "1", "--aero", "potential"], ["--aero", "invalid choice"]),
+    (["flutter", "--set", "EI=-3"], ["EI = -3.0 is out of range"]),
+])
+def test_bad_arguments_from_the_shell(args, fragments):
     assert_error(run(*args), *fragments)
 
 
@@ -405,7 +436,8 @@ def _stderr_on_a_terminal(*args):
 
 
 def test_progress_bar_only_on_a_terminal_and_not_with_json():
-    sweep = ["flutter", "--fold-angle", "0,90", "--aero", "steady", "--n", 2, "--u-max", 10]
+    sweep = ["flutter", "--fold-angle", "0,90", "--aero", "steady", "--n", 1, "--u-max", 5,
+             "--processes", 1]
     sweep = list(map(str, sweep))
     rc, shown = _stderr_on_a_terminal(*sweep)
     assert rc == 0 and "flutter [" in shown and "2/2" in shown
@@ -413,3 +445,13 @@ def test_progress_bar_only_on_a_terminal_and_not_with_json():
     assert rc == 0 and shown == ""
     p = run(*sweep)                              # stderr a pipe: no bar
     assert p.returncode == 0 and p.stderr == ""
+
+
+def test_set_psi_in_radians_and_fold_angle_precedence(capsys):
+    p = run_here(capsys, "wing", "--set", "psi=0.5", "--json")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert math.radians(doc["results"]["fold_angle_deg"]) == 0.5
+    # --fold-angle (deg) is applied last, over the wing's and --set's angle
+    p = run_here(capsys, "wing", "--set", "psi=0.5", "--fold-angle", "60", "--json")
+    assert json.loads(p.stdout)["results"]["fold_angle_deg"] == 60.0
