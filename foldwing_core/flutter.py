@@ -104,8 +104,12 @@ def _state(eta, aero):
     return np.where(re > tol, 1, np.where(re < -tol, -1, 0))
 
 
-def divergence_speed(wing: Wing, u_max: float, n_scan: int = 400) -> float:
-    """Lowest U∞ ≤ u_max (m/s) with F(0; U) = 0, refined to 1e-12 relative; nan if none."""
+def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
+    """Lowest U∞ ≤ u_max (m/s) with F(0; U) = 0, refined to 1e-12 relative; nan if none.
+
+    F(0; U) is smooth in U; a scan of ``n_scan`` speeds brackets its first sign
+    change (two static roots within u_max/n_scan of each other would hide).
+    """
     us = np.linspace(0.0, u_max, n_scan + 1)[1:]
     f = np.array([characteristic_tm(wing, "steady", 0.0, u)[0] for u in us])
     s = np.cos(f.imag)
