@@ -28,8 +28,7 @@ from . import (MODELS, FlutterBoundary, SolverError, __version__, eigenvalues, f
                loci, mode_shape, natural_frequencies, presets)
 from .flutter import NEUTRAL
 from .solve import residual
-from .wingfile import FIELDS, WingFileError, load_wing, save_wing, wing_from_record, \
-    wing_to_record
+from .wingfile import FIELDS, load_wing, save_wing, wing_from_record, wing_to_record
 
 __all__ = ["main", "build_parser", "Report", "CLIError", "loci_figure", "envelope_figure",
            "parse_grid", "SCHEMA"]

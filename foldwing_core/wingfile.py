@@ -252,7 +252,7 @@ def save_wing(wing: Wing, path: str, description: str | None = None) -> None:
             record = {"description": description, **record}
         text = json.dumps(record, indent=2) + "\n"
     else:
-        lines = [f"# foldwing wing file (SI units; docs/cli.md)"]
+        lines = ["# foldwing wing file (SI units; docs/cli.md)"]
         if description is not None:
             lines.append(f"description: {json.dumps(description)}")
         for name, value in record.items():
