@@ -1,0 +1,11 @@
+# Parameters of the scripted controller (ros2 run foldwing_ros sim_controller --ros-args --params-file ...)
+sim_controller:
+  ros__parameters:
+    script: sweep                  # sweep (~24 s) | short (~6 s)
+    rate: 50.0                     # Hz of fold_angle / airspeed
+    time_scale: 1.0                # > 1 runs the script slower
+    lead: 1.0                      # s: fold_angle_command leads the fold angle by this
+    publish_joint_states: false
+    reliable: true                 # false: best-effort publishers
+    print_period: 1.0
+    wait_for_monitor: 10.0         # s to wait for a subscriber before starting the script

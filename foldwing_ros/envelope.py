@@ -1,0 +1,645 @@
+"""The flutter envelope of one wing and aerodynamic model, for fast look-up.
+
+An :class:`Envelope` holds, on a fold-angle grid ψ_i (rad):
+
+* the exact flutter speed U_F(ψ_i), its frequency and critical mode, and the
+  divergence speed U_D(ψ_i), from :func:`foldwing_core.flutter`;
+* the tracked eigenvalues η_k(ψ_i, U_j) of the first ``n_modes`` still-air
+  modes on a speed grid U_j = 0, du, …, u_max (the loci that flutter() tracks),
+  hence the damping ratio ζ = −Re η/|η| and frequency Im η/2π of each mode.
+
+Between grid points it is interpolated linearly (U_F, U_D against ψ) and
+bilinearly (ζ, f, η against (ψ, U)).  The error of that interpolation is
+measured by :func:`measure_error` against the exact core at cell centres; the
+numbers for the default grid are in docs/ros.md.  The exact core refines the
+current state on request (:func:`exact_state`, :func:`exact_flutter`), never
+in the caller's thread when used by the node (see :mod:`foldwing_ros.worker`).
+
+Nothing here imports rclpy: the replay tool uses the same code offline.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+import foldwing_core
+from foldwing_core import Wing, flutter, loci, presets
+from foldwing_core.aero import MODELS
+from foldwing_core.solve import refine_many
+
+__all__ = ["Grid", "Envelope", "EnvelopeBuild", "load_wing", "wing_key", "envelope_key",
+           "build_envelope", "load_cached", "save_cached", "default_cache_dir",
+           "exact_state", "exact_flutter", "Critical", "ExactState", "ExactFlutter", "measure_error",
+           "FORMAT"]
+
+#: bump when the cached file layout or the way it is computed changes
+FORMAT = 1
+#: |ζ| below this is neutral (still air: the structure has no damping, ζ = 0 ± 1e-16)
+NEUTRAL = 1e-9
+#: a ψ cell whose nodes' first-instability speeds differ by more than this
+#: fraction (or whose critical modes differ) is treated as a jump (see flutter_at)
+JUMP = 0.10
+
+
+# --------------------------------------------------------------------------- wings
+def load_wing(spec: str) -> Wing:
+    """A preset name (``duke``, ``goland``) or a path to a YAML/JSON wing file.
+
+    Raises ValueError with a one-line reason.  Wing files need
+    :mod:`foldwing_core.wingfile`; the fold angle in the file is ignored (it is
+    the live input).
+    """
+    spec = str(spec).strip()
+    if not spec:
+        raise ValueError("wing = '' is empty; give a preset name or a wing file path")
+    if spec in presets.PRESETS:
+        return presets.by_name(spec)
+    if spec.lower().endswith((".yaml", ".yml", ".json")) or os.sep in spec:
+        try:
+            from foldwing_core import wingfile
+        except ImportError:                                    # pragma: no cover
+            raise ValueError(f"wing = {spec!r}: wing files need foldwing_core.wingfile, "
+                             f"which is not installed; use a preset {sorted(presets.PRESETS)}"
+                             ) from None
+        return wingfile.load_wing(spec)
+    raise ValueError(f"wing = {spec!r} is neither a preset {sorted(presets.PRESETS)} "
+                     f"nor a .yaml/.yml/.json wing file")
+
+
+def _jsonable(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return repr(x)                       # 'inf', 'nan'
+    return x
+
+
+def wing_key(wing: Wing) -> dict:
+    """The wing's fields without ψ (the envelope spans all ψ), JSON-safe."""
+    d = wing.to_dict()
+    d.pop("psi", None)
+    return {k: _jsonable(float(v)) for k, v in sorted(d.items())}
+
+
+def wing_from_key(d: dict) -> Wing:
+    """Inverse of :func:`wing_key` (ψ = 0)."""
+    return Wing(**{k: float(v) for k, v in d.items()})
+
+
+# --------------------------------------------------------------------------- grid
+@dataclass(frozen=True)
+class Grid:
+    """Envelope grid: fold angles 0…90° every ``fold_step_deg``; speeds
+    0…``u_max`` m/s every ``du``; ``n_modes`` tracked modes."""
+    fold_step_deg: float = 2.0
+    u_max: float = 60.0
+    du: float = 0.5
+    n_modes: int = 6
+
+    def __post_init__(self):
+        if not (0.1 <= self.fold_step_deg <= 45.0):
+            raise ValueError(f"fold_step_deg = {self.fold_step_deg!r} out of range [0.1, 45]")
+        if not (math.isfinite(self.u_max) and 0 < self.u_max <= 1000):
+            raise ValueError(f"u_max = {self.u_max!r} out of range (0, 1000] m/s")
+        if not (math.isfinite(self.du) and 0.01 <= self.du <= self.u_max):
+            raise ValueError(f"du = {self.du!r} out of range [0.01, u_max] m/s")
+        if not (1 <= int(self.n_modes) <= 12):
+            raise ValueError(f"n_modes = {self.n_modes!r} out of range [1, 12]")
+
+    @property
+    def psi(self) -> np.ndarray:
+        n = int(round(90.0 / self.fold_step_deg))
+        return np.radians(np.linspace(0.0, 90.0, n + 1))
+
+    @property
+    def speeds(self) -> np.ndarray:
+        return np.linspace(0.0, self.u_max, int(math.ceil(self.u_max / self.du - 1e-9)) + 1)
+
+
+_SOURCE_HASH: Optional[str] = None
+
+
+def core_source_hash() -> str:
+    """sha256 of foldwing_core's *.py files: a changed solver invalidates cached
+    envelopes even when ``__version__`` was not bumped."""
+    global _SOURCE_HASH
+    if _SOURCE_HASH is None:
+        h = hashlib.sha256()
+        root = os.path.dirname(foldwing_core.__file__)
+        for name in sorted(os.listdir(root)):
+            if name.endswith(".py"):
+                with open(os.path.join(root, name), "rb") as f:
+                    h.update(name.encode() + b"\0" + f.read())
+        _SOURCE_HASH = h.hexdigest()[:16]
+    return _SOURCE_HASH
+
+
+def envelope_key(wing: Wing, aero: str, grid: Grid) -> tuple[str, dict]:
+    """(sha256 hex, the JSON document hashed): wing, model, grid, core version
+    and a hash of the core's source."""
+    doc = {"format": FORMAT, "core_version": foldwing_core.__version__,
+           "core_source": core_source_hash(),
+           "wing": wing_key(wing), "aero": aero, "grid": dataclasses.asdict(grid)}
+    text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest(), doc
+
+
+# --------------------------------------------------------------------------- envelope
+@dataclass(frozen=True)
+class Critical:
+    """The first instability at one fold angle: ``speed`` m/s (inf = none up to
+    u_max), ``frequency`` Hz (0 for divergence), critical ``mode`` (-1 none or
+    divergence), ``kind`` (flutter | divergence | none), the interpolated
+    ``flutter_speed`` and ``divergence_speed`` on their own, and the two
+    estimates ``linear`` and ``crossing`` whose minimum is ``speed``."""
+    speed: float
+    frequency: float
+    mode: int
+    kind: str
+    flutter_speed: float
+    divergence_speed: float
+    linear: float
+    crossing: float
+
+
+@dataclass
+class Envelope:
+    """Flutter speed against ψ and modal damping over (ψ, U).  Arrays: see module doc.
+
+    ``eta`` is (P, S, M) complex rad/s; ``zeta``/``freq`` are derived from it.
+    Per fold angle: ``flutter_speed``, ``flutter_frequency`` (Hz), ``flutter_mode``
+    (-1 none), ``divergence_speed`` (nan = none up to u_max), ``converged``.
+    """
+    key: str
+    doc: dict
+    psi: np.ndarray
+    speeds: np.ndarray
+    eta: np.ndarray
+    flutter_speed: np.ndarray
+    flutter_frequency: np.ndarray
+    flutter_mode: np.ndarray
+    divergence_speed: np.ndarray
+    converged: np.ndarray
+    build_seconds: float = 0.0
+
+    def __post_init__(self):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self.zeta = -self.eta.real / np.abs(self.eta)
+        self.freq = self.eta.imag / (2 * math.pi)
+        self._dpsi = float(self.psi[1] - self.psi[0]) if len(self.psi) > 1 else 1.0
+        self._du = float(self.speeds[1] - self.speeds[0]) if len(self.speeds) > 1 else 1.0
+        # the first instability (flutter or divergence), inf where none below u_max
+        uf = np.where(np.isfinite(self.flutter_speed), self.flutter_speed, np.inf)
+        ud = np.where(np.isfinite(self.divergence_speed), self.divergence_speed, np.inf)
+        self.critical_speed = np.minimum(uf, ud)
+
+    # ---- identity
+    @property
+    def aero(self) -> str:
+        return self.doc["aero"]
+
+    @property
+    def grid(self) -> Grid:
+        return Grid(**self.doc["grid"])
+
+    @property
+    def n_modes(self) -> int:
+        return self.eta.shape[2]
+
+    @property
+    def u_max(self) -> float:
+        return float(self.speeds[-1])
+
+    def wing(self, psi: float = 0.0) -> Wing:
+        return wing_from_key(self.doc["wing"]).replace(psi=float(psi))
+
+    # ---- interpolation
+    def _psi_cell(self, psi: float) -> tuple[int, float]:
+        x = psi / self._dpsi
+        i = min(max(int(x), 0), len(self.psi) - 2) if len(self.psi) > 1 else 0
+        return i, (x - i) if len(self.psi) > 1 else 0.0
+
+    def contains(self, psi: float, speed: float) -> bool:
+        return (0.0 <= psi <= self.psi[-1] + 1e-12) and (0.0 <= speed <= self.u_max)
+
+    def flutter_at(self, psi: float) -> "Critical":
+        """The first instability at fold angle ψ (rad), as a :class:`Critical`.
+
+        Two estimates, and the lower (the conservative one) is used:
+
+        * the exact grid values U_crit(ψ_i) = min(U_F, U_D), linear in ψ;
+        * the first speed at which the bilinear ζ_min(ψ, U) crosses zero.
+
+        The first is accurate where U_F(ψ) is smooth; the second stays
+        continuous where the critical mode changes and U_F(ψ) jumps (a hump
+        mode), because every mode's ζ is continuous in ψ.  Measured errors:
+        docs/ros.md.
+        """
+        i, t = self._psi_cell(psi)
+        j = min(i + 1, len(self.psi) - 1)
+        near = i if t < 0.5 else j
+        lin = float((1 - t) * self.critical_speed[i] + t * self.critical_speed[j])
+        uf = float((1 - t) * np.where(np.isfinite(self.flutter_speed), self.flutter_speed, np.inf)[i]
+                   + t * np.where(np.isfinite(self.flutter_speed), self.flutter_speed, np.inf)[j])
+        ud = float((1 - t) * np.where(np.isfinite(self.divergence_speed), self.divergence_speed,
+                                      np.inf)[i]
+                   + t * np.where(np.isfinite(self.divergence_speed), self.divergence_speed,
+                                  np.inf)[j])
+        zc = (1 - t) * self.zeta[i] + t * self.zeta[j]              # (S, M)
+        fc = (1 - t) * self.freq[i] + t * self.freq[j]
+        cross, cmode, cfreq = math.inf, -1, float("nan")
+        neg = zc < -NEUTRAL
+        for k in np.nonzero(neg.any(axis=0))[0]:
+            a = int(np.argmax(neg[:, k]))                  # first speed index with ζ_k < 0
+            if a == 0:
+                u, f = 0.0, float(fc[0, k])
+            else:
+                z0, z1 = zc[a - 1, k], zc[a, k]
+                s = z0 / (z0 - z1) if z0 != z1 else 1.0
+                u = float(self.speeds[a - 1] + s * (self.speeds[a] - self.speeds[a - 1]))
+                f = float((1 - s) * fc[a - 1, k] + s * fc[a, k])
+            if u < cross:
+                cross, cmode, cfreq = u, int(k), f
+        # a cell across which the critical mode changes (U_F(ψ) jumps where a hump
+        # mode appears or vanishes): between its nodes the lower node value holds
+        jump = (self.flutter_mode[i] != self.flutter_mode[j]
+                or abs(self.critical_speed[i] - self.critical_speed[j])
+                > JUMP * min(self.critical_speed[i], self.critical_speed[j]))
+        if jump and 0.0 < t < 1.0:
+            lin = float(min(self.critical_speed[i], self.critical_speed[j]))
+            near = i if self.critical_speed[i] <= self.critical_speed[j] else j
+        if not math.isfinite(lin):
+            lin = math.inf
+        if cross < lin:
+            speed, mode, freq = cross, cmode, cfreq
+            kind = "flutter" if cfreq > 0 else "divergence"
+        else:
+            speed = lin
+            if math.isfinite(lin) and ud <= uf:
+                kind, mode, freq = "divergence", -1, 0.0
+            elif math.isfinite(lin):
+                kind, mode = "flutter", int(self.flutter_mode[near])
+                freq = (float(self.flutter_frequency[near]) if jump else
+                        float((1 - t) * self.flutter_frequency[i] + t * self.flutter_frequency[j]))
+            else:
+                kind, mode, freq = "none", -1, float("nan")
+        return Critical(speed=speed, frequency=freq, mode=mode, kind=kind,
+                        flutter_speed=uf if math.isfinite(uf) else math.inf,
+                        divergence_speed=ud if math.isfinite(ud) else math.inf,
+                        linear=lin, crossing=cross)
+
+    def modes_at(self, psi: float, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ζ[M], f[M] Hz, η[M] rad/s) at (ψ, U), bilinear; clamped to the grid."""
+        i, t = self._psi_cell(psi)
+        j = min(i + 1, len(self.psi) - 1)
+        y = min(max(speed, 0.0), self.u_max) / self._du
+        a = min(int(y), len(self.speeds) - 2) if len(self.speeds) > 1 else 0
+        s = (y - a) if len(self.speeds) > 1 else 0.0
+        b = min(a + 1, len(self.speeds) - 1)
+        w00, w01, w10, w11 = (1 - t) * (1 - s), (1 - t) * s, t * (1 - s), t * s
+
+        def bil(arr):
+            return w00 * arr[i, a] + w01 * arr[i, b] + w10 * arr[j, a] + w11 * arr[j, b]
+        return bil(self.zeta), bil(self.freq), bil(self.eta)
+
+    # ---- messages
+    def table(self) -> np.ndarray:
+        """Rows per fold angle: ψ rad, U_F m/s, f_F Hz, mode, U_D m/s (inf = none)."""
+        return np.column_stack([self.psi,
+                                np.where(np.isfinite(self.flutter_speed), self.flutter_speed, np.inf),
+                                self.flutter_frequency, self.flutter_mode.astype(float),
+                                np.where(np.isfinite(self.divergence_speed),
+                                         self.divergence_speed, np.inf)])
+
+    def arrays(self) -> dict:
+        return dict(psi=self.psi, speeds=self.speeds, eta=self.eta,
+                    flutter_speed=self.flutter_speed, flutter_frequency=self.flutter_frequency,
+                    flutter_mode=self.flutter_mode, divergence_speed=self.divergence_speed,
+                    converged=self.converged)
+
+
+# --------------------------------------------------------------------------- building
+def _column(args) -> dict:
+    """One fold angle: the core's flutter() with its tracked loci (runs in a worker process)."""
+    wing_doc, aero, psi, u_max, du, n_modes = args
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    wing = wing_from_key(wing_doc).replace(psi=float(psi))
+    r = flutter(wing, aero, u_max=u_max, n_modes=n_modes, du=du)
+    return dict(eta=r.loci.eta, speeds=r.loci.speeds, flutter_speed=r.flutter_speed,
+                flutter_frequency=(float(r.frequency) if r.kind == "flutter"
+                                   else _flutter_frequency(r)),
+                flutter_mode=(int(r.mode) if r.kind == "flutter" else _flutter_mode(r)),
+                divergence_speed=r.divergence_speed,
+                converged=bool(r.converged))
+
+
+def _flutter_iv(r):
+    ivs = [iv for iv in r.intervals if iv.frequency_onset > 0
+           and not (iv.onset == 0.0 and iv.mode in r.unstable_from_zero)]
+    return ivs[0] if ivs else None
+
+
+def _flutter_frequency(r) -> float:
+    iv = _flutter_iv(r)
+    return float(iv.frequency_onset) if iv else float("nan")
+
+
+def _flutter_mode(r) -> int:
+    iv = _flutter_iv(r)
+    return int(iv.mode) if iv else -1
+
+
+def _init_worker():                                   # pragma: no cover - in the child
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+
+
+class EnvelopeBuild:
+    """An envelope being built in ``workers`` spawned processes.
+
+    ``progress`` is (done, total); :meth:`result` blocks until finished and
+    returns the :class:`Envelope` or raises; :meth:`cancel` abandons it.
+    Spawned (not forked) processes, so it is safe to start from a process that
+    runs DDS threads.
+    """
+
+    def __init__(self, wing: Wing, aero: str, grid: Grid, workers: int = 2,
+                 on_progress: Optional[Callable[[int, int], None]] = None):
+        import multiprocessing as mp
+        if aero not in MODELS:
+            raise ValueError(f"aero_model = {aero!r} is unknown; allowed: {list(MODELS)}")
+        self.key, self.doc = envelope_key(wing, aero, grid)
+        self.grid = grid
+        self._psi = grid.psi
+        self._t0 = time.monotonic()
+        self.done = 0
+        self.total = len(self._psi)
+        self._cancelled = False
+        self._on_progress = on_progress
+        jobs = [(self.doc["wing"], aero, float(p), grid.u_max, grid.du, grid.n_modes)
+                for p in self._psi]
+        self._pool = ProcessPoolExecutor(max(1, int(workers)), mp_context=mp.get_context("spawn"),
+                                         initializer=_init_worker)
+        self._futures = [self._pool.submit(_column, j) for j in jobs]
+        for f in self._futures:
+            f.add_done_callback(self._tick)
+
+    def _tick(self, _f):
+        self.done += 1
+        if self._on_progress is not None:
+            try:
+                self._on_progress(self.done, self.total)
+            except Exception:                                   # pragma: no cover
+                pass
+
+    @property
+    def progress(self) -> tuple[int, int]:
+        return self.done, self.total
+
+    def cancel(self):
+        self._cancelled = True
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+    def result(self, timeout: float | None = None) -> Envelope:
+        cols = [f.result(timeout=timeout) for f in self._futures]
+        self._pool.shutdown(wait=False)
+        return Envelope(
+            key=self.key, doc=self.doc, psi=self._psi, speeds=cols[0]["speeds"],
+            eta=np.stack([c["eta"] for c in cols]),
+            flutter_speed=np.array([c["flutter_speed"] for c in cols], float),
+            flutter_frequency=np.array([c["flutter_frequency"] for c in cols], float),
+            flutter_mode=np.array([c["flutter_mode"] for c in cols], int),
+            divergence_speed=np.array([c["divergence_speed"] for c in cols], float),
+            converged=np.array([c["converged"] for c in cols], bool),
+            build_seconds=time.monotonic() - self._t0)
+
+
+def default_cache_dir() -> str:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "foldwing", "envelopes")
+
+
+def _cache_path(cache_dir: str, key: str) -> str:
+    return os.path.join(cache_dir, f"envelope_{key[:24]}.npz")
+
+
+def load_cached(cache_dir: str, key: str) -> Optional[Envelope]:
+    """The cached envelope with this key, or None (missing, unreadable or mismatched)."""
+    path = _cache_path(cache_dir, key)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            doc = json.loads(str(z["doc"]))
+            if str(z["key"]) != key:
+                return None
+            arrs = {k: z[k] for k in ("psi", "speeds", "eta", "flutter_speed", "flutter_frequency",
+                                      "flutter_mode", "divergence_speed", "converged")}
+            secs = float(z["build_seconds"])
+    except (OSError, KeyError, ValueError, EOFError):
+        return None
+    return Envelope(key=key, doc=doc, build_seconds=secs, **arrs)
+
+
+def save_cached(cache_dir: str, env: Envelope) -> str:
+    """Write atomically (temp file + rename); returns the path."""
+    os.makedirs(cache_dir, exist_ok=True)
+    path = _cache_path(cache_dir, env.key)
+    fd, tmp = tempfile.mkstemp(dir=cache_dir, suffix=".npz.tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, key=np.array(env.key), doc=np.array(json.dumps(env.doc)),
+                     build_seconds=np.array(env.build_seconds), **env.arrays())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
+
+
+def build_envelope(wing: Wing, aero: str, grid: Grid, workers: int = 2,
+                   cache_dir: Optional[str] = None) -> Envelope:
+    """Cached envelope if present, else build (and cache) it; blocking."""
+    key, _ = envelope_key(wing, aero, grid)
+    if cache_dir:
+        env = load_cached(cache_dir, key)
+        if env is not None:
+            return env
+    env = EnvelopeBuild(wing, aero, grid, workers).result()
+    if cache_dir:
+        try:
+            save_cached(cache_dir, env)
+        except OSError:
+            pass
+    return env
+
+
+# --------------------------------------------------------------------------- exact
+@dataclass(frozen=True)
+class ExactState:
+    """Exact eigenvalues of the tracked modes at (ψ, U): ``eta`` rad/s,
+    ``zeta``, ``freq`` Hz, ``converged``, ``method`` ("newton" from the
+    envelope's interpolated guess, or "loci" = tracked from still air)."""
+    psi: float
+    speed: float
+    eta: np.ndarray
+    converged: bool
+    method: str
+    seconds: float
+
+    @property
+    def zeta(self) -> np.ndarray:
+        return -self.eta.real / np.abs(self.eta)
+
+    @property
+    def freq(self) -> np.ndarray:
+        return self.eta.imag / (2 * math.pi)
+
+
+def _gaps(eta: np.ndarray) -> np.ndarray:
+    n = len(eta)
+    g = np.full(n, np.inf)
+    for k in range(n):
+        for j in range(n):
+            if j != k:
+                g[k] = min(g[k], abs(eta[k] - eta[j]))
+        if abs(eta[k].imag) > 1e-9 * abs(eta[k]):
+            g[k] = min(g[k], 2 * abs(eta[k].imag))
+    return np.where(np.isfinite(g), g, np.abs(eta))
+
+
+def exact_state(env: Envelope, psi: float, speed: float) -> ExactState:
+    """The exact η of the envelope's tracked modes at (ψ, U).
+
+    Newton from the bilinear guess; if a root does not converge or lands far
+    from its guess (more than a quarter of the distance to the nearest other
+    guess — it may be another mode's root), the modes are tracked from still
+    air to U instead (:func:`foldwing_core.loci`, ~0.1–0.4 s).
+    """
+    t0 = time.perf_counter()
+    wing = env.wing(psi)
+    _, _, guess = env.modes_at(psi, speed)
+    scale = float(np.abs(env.eta[0, 0]).min()) if env.eta.size else 1.0
+    roots = refine_many(wing, env.aero, speed, guess, maxiter=30, atol=1e-10 * scale)
+    eta = np.array([r.eta if r.eta.imag >= 0 else r.eta.conjugate() for r in roots])
+    conv = all(r.converged for r in roots)
+    ok = conv and bool(np.all(np.abs(eta - guess) <= 0.25 * _gaps(guess)))
+    if ok:
+        for i in range(len(eta)):
+            for j in range(i):
+                if abs(eta[i] - eta[j]) <= 1e-7 * abs(eta[i]):
+                    ok = False
+    if ok:
+        return ExactState(psi, speed, eta, True, "newton", time.perf_counter() - t0)
+    n = max(2, int(math.ceil(speed / env.grid.du)) + 1)
+    lc = loci(wing, env.aero, np.linspace(0.0, speed, n), env.n_modes)
+    return ExactState(psi, speed, lc.eta[-1].copy(), bool(lc.converged[-1].all()), "loci",
+                      time.perf_counter() - t0)
+
+
+@dataclass(frozen=True)
+class ExactFlutter:
+    """Exact first instability at fold angle ψ (core flutter())."""
+    psi: float
+    flutter_speed: float
+    flutter_frequency: float
+    mode: int
+    divergence_speed: float
+    converged: bool
+    seconds: float
+
+    @property
+    def critical_speed(self) -> float:
+        uf = self.flutter_speed if math.isfinite(self.flutter_speed) else math.inf
+        ud = self.divergence_speed if math.isfinite(self.divergence_speed) else math.inf
+        return min(uf, ud)
+
+
+def exact_flutter(env: Envelope, psi: float) -> ExactFlutter:
+    t0 = time.perf_counter()
+    g = env.grid
+    c = _column((env.doc["wing"], env.aero, psi, g.u_max, g.du, g.n_modes))
+    uf = c["flutter_speed"] if math.isfinite(c["flutter_speed"]) else math.inf
+    ud = c["divergence_speed"] if math.isfinite(c["divergence_speed"]) else math.inf
+    return ExactFlutter(psi, uf, c["flutter_frequency"], c["flutter_mode"], ud,
+                        c["converged"], time.perf_counter() - t0)
+
+
+# --------------------------------------------------------------------------- error bound
+def measure_error(env: Envelope, psi_cells=None) -> dict:
+    """Interpolation error against the exact core at cell centres.
+
+    For each ψ cell centre (or the centres with indices ``psi_cells``): the
+    exact first-instability speed (core flutter()) against
+    :meth:`Envelope.flutter_at`, and the exact loci at the speed-cell centres
+    against the bilinear ζ (in the stable region U ≤ U_crit, where margins
+    matter; beyond it the state is unstable and reported as such).
+    ``dU_low`` is how far the estimate lies below the exact speed
+    (conservative), ``dU_high`` how far above (unsafe side).
+    """
+    g = env.grid
+    mids = 0.5 * (env.psi[1:] + env.psi[:-1])
+    if psi_cells is not None:
+        mids = mids[list(psi_cells)]
+    us = 0.5 * (env.speeds[1:] + env.speeds[:-1])
+    out = dict(fold_step_deg=g.fold_step_deg, du=g.du, psi_points=len(mids), points=0,
+               dU_low=0.0, dU_low_at_deg=None, dU_high=0.0, dU_high_at_deg=None,
+               dzeta_min_stable=0.0, dzeta_mode_stable=0.0, dfreq_stable_hz=0.0,
+               dzeta_at=None)
+    for p in mids:
+        p = float(p)
+        ex = exact_flutter(env, p)
+        est = env.flutter_at(p)
+        if math.isfinite(ex.critical_speed) and math.isfinite(est.speed):
+            d = est.speed - ex.critical_speed
+            if -d > out["dU_low"]:
+                out["dU_low"], out["dU_low_at_deg"] = -d, math.degrees(p)
+            if d > out["dU_high"]:
+                out["dU_high"], out["dU_high_at_deg"] = d, math.degrees(p)
+        ustab = us[us <= min(ex.critical_speed, env.u_max)]
+        if len(ustab) == 0:
+            continue
+        lc = loci(env.wing(p), env.aero, ustab, env.n_modes)
+        for u, eta in zip(ustab, lc.eta):
+            z_ex = -eta.real / np.abs(eta)
+            z_i, f_i, _ = env.modes_at(p, float(u))
+            dzm = abs(z_i.min() - z_ex.min())
+            if dzm > out["dzeta_min_stable"]:
+                out["dzeta_min_stable"] = float(dzm)
+                out["dzeta_at"] = (math.degrees(p), float(u))
+            out["dzeta_mode_stable"] = max(out["dzeta_mode_stable"], float(np.abs(z_i - z_ex).max()))
+            out["dfreq_stable_hz"] = max(out["dfreq_stable_hz"],
+                                         float(np.abs(f_i - eta.imag / (2 * math.pi)).max()))
+            out["points"] += 1
+    return out
+
+
+if __name__ == "__main__":                                       # pragma: no cover
+    import argparse
+    ap = argparse.ArgumentParser(description="build an envelope and measure its interpolation error")
+    ap.add_argument("--wing", default="duke")
+    ap.add_argument("--aero", default="unsteady")
+    ap.add_argument("--fold-step", type=float, default=2.0)
+    ap.add_argument("--u-max", type=float, default=60.0)
+    ap.add_argument("--du", type=float, default=0.5)
+    ap.add_argument("--n-modes", type=int, default=6)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--cache-dir", default=default_cache_dir())
+    ap.add_argument("--measure", action="store_true")
+    a = ap.parse_args()
+    grid = Grid(a.fold_step, a.u_max, a.du, a.n_modes)
+    t = time.monotonic()
+    e = build_envelope(load_wing(a.wing), a.aero, grid, a.workers, a.cache_dir)
+    print(f"envelope {e.key[:12]}: {len(e.psi)} fold angles x {len(e.speeds)} speeds x "
+          f"{e.n_modes} modes, built in {e.build_seconds:.1f} s (this call {time.monotonic() - t:.2f} s)")
+    if a.measure:
+        t = time.monotonic()
+        print(json.dumps(measure_error(e), indent=1), f"({time.monotonic() - t:.0f} s)")

@@ -1,0 +1,500 @@
+"""The monitor's decision logic, free of rclpy: inputs in, margins and levels out.
+
+:class:`MonitorLogic` is what the node runs in its callbacks and what
+``foldwing replay`` runs offline on a recorded session, so both give the same
+answer for the same inputs, times and envelope.  All times are integer
+nanoseconds of one clock (the node's clock live; the recorded log times in
+replay).
+
+Fail-safe rules (docs/ros.md "Failure behaviour"): whenever the monitor cannot
+vouch for the current state the level is STALE or ERROR, ``safe`` is False and
+``warning`` is True, with the reason; it recovers by itself when good input
+returns.  Invalid input is counted per kind and never used.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .envelope import NEUTRAL, Envelope, ExactFlutter, ExactState
+
+__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "Settings", "InputState",
+           "Prediction", "Status", "MonitorLogic", "classify_fold_angle", "classify_airspeed",
+           "INVALID_KINDS", "snapshot", "restore"]
+
+# diagnostic_msgs/DiagnosticStatus levels (bytes 0, 1, 2, 3)
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+#: how an input can be invalid
+INVALID_KINDS = ("nan", "inf", "negative", "out_of_range", "missing_joint", "malformed")
+FOLD_MAX = math.pi / 2
+#: an exact result applies to the current state when this close (rad, m/s)
+EXACT_PSI_TOL = 1e-3
+EXACT_SPEED_TOL = 0.05
+
+
+def classify_fold_angle(x: float) -> Optional[str]:
+    """None if ``x`` (rad) is a usable fold angle, else the kind of invalidity."""
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf"
+    if not (0.0 <= x <= FOLD_MAX):
+        return "out_of_range"
+    return None
+
+
+def classify_airspeed(x: float) -> Optional[str]:
+    """None if ``x`` (m/s) is a usable airspeed, else the kind of invalidity."""
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf"
+    if x < 0:
+        return "negative"
+    return None
+
+
+@dataclass
+class Settings:
+    """The thresholds (node parameters of the same names)."""
+    warn_speed_margin: float = 0.15
+    critical_speed_margin: float = 0.05
+    min_damping_ratio: float = 0.0
+    hysteresis: float = 0.02            # speed-margin units; ×0.1 for damping ratio
+    stale_timeout: float = 0.5          # s
+    exact_max_age: float = 2.0          # s: an exact result older than this is ignored
+
+    def validate(self) -> None:
+        if not (0.0 < self.critical_speed_margin < 1.0):
+            raise ValueError(f"critical_speed_margin = {self.critical_speed_margin} out of (0, 1)")
+        if not (self.critical_speed_margin <= self.warn_speed_margin < 1.0):
+            raise ValueError(f"warn_speed_margin = {self.warn_speed_margin} must be in "
+                             f"[critical_speed_margin = {self.critical_speed_margin}, 1)")
+        if not (-1.0 <= self.min_damping_ratio < 1.0):
+            raise ValueError(f"min_damping_ratio = {self.min_damping_ratio} out of [-1, 1)")
+        if not (0.0 <= self.hysteresis < 0.5):
+            raise ValueError(f"hysteresis = {self.hysteresis} out of [0, 0.5)")
+        if not (0.0 < self.stale_timeout <= 3600):
+            raise ValueError(f"stale_timeout = {self.stale_timeout} out of (0, 3600] s")
+
+
+@dataclass
+class InputState:
+    """One input stream: last valid value and time, whether the *latest*
+    message was invalid (and how), counts."""
+    name: str
+    value: float = math.nan
+    t: Optional[int] = None                 # ns of the last valid value
+    t_any: Optional[int] = None             # ns of the last message, valid or not
+    latest_invalid: Optional[str] = None
+    latest_bad_value: float = math.nan
+    received: int = 0
+    invalid: dict = field(default_factory=dict)
+
+    def accept(self, value: float, t: int) -> None:
+        self.value, self.t, self.t_any, self.latest_invalid = value, t, t, None
+        self.received += 1
+
+    def reject(self, kind: str, value: float, t: int) -> None:
+        self.t_any, self.latest_invalid, self.latest_bad_value = t, kind, value
+        self.received += 1
+        self.invalid[kind] = self.invalid.get(kind, 0) + 1
+
+    @property
+    def invalid_total(self) -> int:
+        return sum(self.invalid.values())
+
+
+@dataclass
+class Prediction:
+    """Margins for ``fold_angle_command`` at the current airspeed."""
+    fold_angle: float = math.nan
+    flutter_speed: float = math.nan
+    critical_speed: float = math.nan
+    speed_margin: float = math.nan
+    damping_margin: float = math.nan
+    warning: bool = True
+    reason: str = "no fold_angle_command yet"
+
+
+@dataclass
+class Status:
+    """Everything the node publishes after one evaluation (see docs/ros.md)."""
+    t: int
+    level: int
+    reasons: list
+    warning: bool
+    fold_angle: float = math.nan
+    airspeed: float = math.nan
+    flutter_speed: float = math.nan          # interpolated U_F at ψ (inf: none below u_max)
+    flutter_frequency: float = math.nan      # Hz of the critical mode at onset
+    divergence_speed: float = math.nan
+    critical_speed: float = math.nan         # first instability used for speed_margin
+    critical_kind: str = ""
+    critical_mode: int = -1
+    speed_margin: float = math.nan           # 1 − U/U_crit
+    damping_margin: float = math.nan         # min ζ over tracked modes
+    damping_mode: int = -1
+    mode_freq: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    mode_zeta: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    exact_damping_margin: float = math.nan
+    exact_critical_speed: float = math.nan
+    exact_age: float = math.nan
+    exact_used: bool = False
+    envelope: str = ""
+    prediction: Prediction = field(default_factory=Prediction)
+
+    @property
+    def safe(self) -> bool:
+        return self.level == OK
+
+    @property
+    def level_name(self) -> str:
+        return LEVEL_NAMES[self.level]
+
+    @property
+    def reason(self) -> str:
+        return "; ".join(self.reasons) if self.reasons else "ok"
+
+    def check_dict(self) -> dict:
+        """The ~/check JSON object (keys documented in docs/ros.md)."""
+        def num(x):
+            return None if x is None or not math.isfinite(float(x)) else float(x)
+        p = self.prediction
+        return {
+            "safe": self.safe, "level": self.level_name, "reason": self.reason,
+            "warning": self.warning,
+            "fold_angle_rad": num(self.fold_angle), "airspeed_mps": num(self.airspeed),
+            "flutter_speed_mps": num(self.flutter_speed),
+            "flutter_frequency_hz": num(self.flutter_frequency),
+            "divergence_speed_mps": num(self.divergence_speed),
+            "critical_speed_mps": num(self.critical_speed), "critical_kind": self.critical_kind,
+            "critical_mode": self.critical_mode,
+            "speed_margin": num(self.speed_margin), "damping_margin": num(self.damping_margin),
+            "damping_mode": self.damping_mode,
+            "exact_damping_margin": num(self.exact_damping_margin),
+            "exact_critical_speed_mps": num(self.exact_critical_speed),
+            "exact_age_s": num(self.exact_age),
+            "envelope": self.envelope,
+            "predicted": {"fold_angle_rad": num(p.fold_angle),
+                          "flutter_speed_mps": num(p.flutter_speed),
+                          "speed_margin": num(p.speed_margin),
+                          "damping_margin": num(p.damping_margin),
+                          "warning": p.warning, "reason": p.reason},
+        }
+
+
+class _Latch:
+    """Warning with hysteresis: on below the threshold, off only above it plus a band."""
+
+    def __init__(self):
+        self.on = False
+
+    def update(self, speed_margin: float, zeta: float, s: Settings, commit: bool = True) -> bool:
+        on = self.on
+        if not (math.isfinite(speed_margin) and math.isfinite(zeta)):
+            on = True
+        elif on:
+            if (speed_margin >= s.warn_speed_margin + s.hysteresis
+                    and zeta >= s.min_damping_ratio + 0.1 * s.hysteresis):
+                on = False
+        elif speed_margin < s.warn_speed_margin or zeta < s.min_damping_ratio - NEUTRAL:
+            on = True
+        if commit:
+            self.on = on
+        return on
+
+
+class MonitorLogic:
+    """State machine of the monitor.  Not thread-safe: call from one thread."""
+
+    def __init__(self, settings: Optional[Settings] = None, fold_joint: str = "fold"):
+        self.settings = settings or Settings()
+        self.settings.validate()
+        self.fold_joint = fold_joint
+        self.fold = InputState("fold_angle")
+        self.airspeed = InputState("airspeed")
+        self.command = InputState("fold_angle_command")
+        self.joints = InputState("joint_states")
+        self.envelope: Optional[Envelope] = None
+        self.envelope_state = "building"       # building | ready | error: … | rebuilding
+        self.envelope_stale = False            # serving an envelope for other wing/model
+        self.exact: Optional[ExactState] = None
+        self.exact_t: Optional[int] = None
+        self.exact_flutter: Optional[ExactFlutter] = None
+        self.exact_flutter_t: Optional[int] = None
+        self._latch = _Latch()
+        self._plat = _Latch()
+        self.evaluations = 0
+
+    # ---- configuration
+    def set_envelope(self, env: Optional[Envelope], state: str = "ready", stale: bool = False):
+        if env is not self.envelope:
+            self.exact = self.exact_flutter = None
+        self.envelope, self.envelope_state, self.envelope_stale = env, state, stale
+
+    # ---- inputs
+    def on_fold_angle(self, x: float, t: int) -> bool:
+        x = float(x)
+        kind = classify_fold_angle(x)
+        if kind:
+            self.fold.reject(kind, x, t)
+            return False
+        self.fold.accept(x, t)
+        return True
+
+    def on_airspeed(self, x: float, t: int) -> bool:
+        x = float(x)
+        kind = classify_airspeed(x)
+        if kind:
+            self.airspeed.reject(kind, x, t)
+            return False
+        self.airspeed.accept(x, t)
+        return True
+
+    def on_command(self, x: float, t: int) -> bool:
+        x = float(x)
+        kind = classify_fold_angle(x)
+        if kind:
+            self.command.reject(kind, x, t)
+            return False
+        self.command.accept(x, t)
+        return True
+
+    def on_joint_state(self, names: Sequence[str], positions: Sequence[float], t: int) -> bool:
+        """A JointState: the ``fold_joint`` position is a fold-angle input.
+        Without that joint (or with fewer positions than names) it is invalid."""
+        names = list(names)
+        if self.fold_joint not in names:
+            self.joints.reject("missing_joint", math.nan, t)
+            return False
+        i = names.index(self.fold_joint)
+        if i >= len(positions):
+            self.joints.reject("malformed", math.nan, t)
+            return False
+        self.joints.accept(float(positions[i]), t)
+        return self.on_fold_angle(positions[i], t)
+
+    def on_exact(self, ex: ExactState, t: int) -> None:
+        self.exact, self.exact_t = ex, t
+
+    def on_exact_flutter(self, ex: ExactFlutter, t: int) -> None:
+        self.exact_flutter, self.exact_flutter_t = ex, t
+
+    # ---- evaluation
+    def _age(self, st: InputState, t: int) -> float:
+        return math.inf if st.t_any is None else (t - st.t_any) * 1e-9
+
+    def counts(self) -> dict:
+        """Inputs received and rejected, per stream and kind."""
+        out = {}
+        for st in (self.fold, self.airspeed, self.command, self.joints):
+            out[f"{st.name}.received"] = st.received
+            out[f"{st.name}.invalid"] = st.invalid_total
+            for k, v in sorted(st.invalid.items()):
+                out[f"{st.name}.invalid.{k}"] = v
+        return out
+
+    def _margins(self, psi: float, U: float):
+        env = self.envelope
+        c = env.flutter_at(psi)
+        zeta, freq, _ = env.modes_at(psi, U)
+        k = int(np.argmin(zeta))
+        z = float(zeta[k])
+        if abs(z) <= NEUTRAL:
+            z = 0.0
+        crit = c.speed
+        margin = (1.0 - U / crit) if crit > 0 else -math.inf
+        return c, zeta, freq, k, z, crit, margin
+
+    def evaluate(self, t: int, commit: bool = True) -> Status:
+        """The status at time ``t`` (ns) from the inputs so far.
+
+        ``commit`` updates the warning latches (hysteresis state); a query that
+        must not change what the monitor publishes next (``~/check``) passes False.
+        """
+        if commit:
+            self.evaluations += 1
+        s = self.settings
+        reasons: list[str] = []
+        stale = error = warn = False
+        env = self.envelope
+        st = Status(t=t, level=OK, reasons=reasons, warning=True)
+        if env is None:
+            reasons.append(f"envelope not ready ({self.envelope_state})")
+            if self.envelope_state.startswith("error"):
+                error = True
+            else:
+                stale = True
+        else:
+            st.envelope = env.key[:12]
+        for inp in (self.fold, self.airspeed):
+            age = self._age(inp, t)
+            if inp.t_any is None:
+                reasons.append(f"no {inp.name} input yet")
+                stale = True
+            elif age > s.stale_timeout:
+                reasons.append(f"{inp.name} stale ({age:.2f} s > stale_timeout {s.stale_timeout:g} s)")
+                stale = True
+            elif inp.latest_invalid:
+                reasons.append(f"{inp.name} invalid ({inp.latest_invalid}: "
+                               f"{inp.latest_bad_value!r})")
+                error = True
+        psi, U = self.fold.value, self.airspeed.value
+        st.fold_angle, st.airspeed = psi, U
+        have = env is not None and self.fold.t is not None and self.airspeed.t is not None
+        if have and not env.contains(psi, U):
+            reasons.append(f"airspeed {U:.3f} m/s outside the envelope (0 … {env.u_max:g} m/s)")
+            error = True
+            have = False
+        if have:
+            c, zeta, freq, k, z, crit, margin = self._margins(psi, U)
+            st.flutter_speed, st.flutter_frequency = c.flutter_speed, c.frequency
+            st.divergence_speed = c.divergence_speed
+            st.critical_speed, st.critical_kind, st.critical_mode = crit, c.kind, c.mode
+            st.speed_margin, st.damping_margin, st.damping_mode = margin, z, k
+            st.mode_freq, st.mode_zeta = freq, zeta
+            # the exact core's view of (nearly) this state: it can only make things stricter
+            z_used, m_used = z, margin
+            ex = self.exact
+            if ex is not None and self.exact_t is not None:
+                st.exact_age = (t - self.exact_t) * 1e-9
+                same = abs(ex.psi - psi) <= EXACT_PSI_TOL and abs(ex.speed - U) <= EXACT_SPEED_TOL
+                if same or st.exact_age <= s.exact_max_age:
+                    if not ex.converged:
+                        reasons.append(f"exact solver did not converge at ψ = {ex.psi:.4f} rad, "
+                                       f"U = {ex.speed:.3f} m/s")
+                        error = True
+                    elif same:
+                        st.exact_used = True
+                        st.exact_damping_margin = float(ex.zeta.min())
+                        z_used = min(z_used, st.exact_damping_margin)
+            exf = self.exact_flutter
+            if exf is not None and abs(exf.psi - psi) <= EXACT_PSI_TOL:
+                st.exact_critical_speed = exf.critical_speed
+                if not exf.converged:
+                    reasons.append(f"exact flutter search did not converge at ψ = {exf.psi:.4f} rad")
+                    error = True
+                elif exf.critical_speed < crit:
+                    m_used = min(m_used, 1.0 - U / exf.critical_speed
+                                 if exf.critical_speed > 0 else -math.inf)
+            if z_used < -NEUTRAL:
+                reasons.append(f"unstable: damping ratio {z_used:.4g} < 0 (mode {k})")
+                error = True
+            if m_used < s.critical_speed_margin:
+                reasons.append(f"speed margin {m_used:.4f} below critical_speed_margin "
+                               f"{s.critical_speed_margin:g} (U = {U:.3f}, U_crit = "
+                               f"{min(crit, st.exact_critical_speed if math.isfinite(st.exact_critical_speed) else crit):.3f} m/s)")
+                error = True
+            if self._latch.update(m_used, z_used, s, commit):
+                if not error:
+                    if m_used < s.warn_speed_margin:
+                        reasons.append(f"speed margin {m_used:.4f} below warn_speed_margin "
+                                       f"{s.warn_speed_margin:g}")
+                    elif m_used < s.warn_speed_margin + s.hysteresis:
+                        reasons.append(f"speed margin {m_used:.4f} in the hysteresis band "
+                                       f"(clears at {s.warn_speed_margin + s.hysteresis:g})")
+                    if z_used < s.min_damping_ratio - NEUTRAL:
+                        reasons.append(f"damping ratio {z_used:.4g} below min_damping_ratio "
+                                       f"{s.min_damping_ratio:g}")
+                    elif z_used < s.min_damping_ratio + 0.1 * s.hysteresis:
+                        reasons.append(f"damping ratio {z_used:.4g} in the hysteresis band "
+                                       f"(clears at {s.min_damping_ratio + 0.1 * s.hysteresis:g})")
+                warn = True
+        elif commit:
+            self._latch.on = True
+        if self.envelope_stale and env is not None:
+            reasons.append(f"envelope rebuilding ({self.envelope_state}); serving the previous one")
+            warn = True
+        st.level = STALE if stale else ERROR if error else WARN if warn else OK
+        st.warning = st.level != OK
+        st.prediction = self._predict(t, have, commit)
+        return st
+
+    def _predict(self, t: int, have_state: bool, commit: bool = True) -> Prediction:
+        p = Prediction()
+        s = self.settings
+        if self.command.t is None:
+            p.reason = ("fold_angle_command invalid" if self.command.latest_invalid
+                        else "no fold_angle_command yet")
+            if commit:
+                self._plat.on = True
+            return p
+        p.fold_angle = self.command.value
+        env = self.envelope
+        U = self.airspeed.value
+        if env is None or self.airspeed.t is None or not env.contains(p.fold_angle, U):
+            p.reason = "no envelope or airspeed, or airspeed outside the envelope"
+            if commit:
+                self._plat.on = True
+            return p
+        c, zeta, freq, k, z, crit, margin = self._margins(p.fold_angle, U)
+        p.flutter_speed, p.critical_speed, p.speed_margin, p.damping_margin = (
+            c.flutter_speed, crit, margin, z)
+        on = self._plat.update(margin, z, s, commit)
+        reasons = []
+        if self.command.latest_invalid:
+            reasons.append(f"latest fold_angle_command invalid ({self.command.latest_invalid})")
+            on = True
+        if not have_state:
+            reasons.append("current state unknown")
+            on = True
+        if margin < s.warn_speed_margin:
+            reasons.append(f"speed margin {margin:.4f} below warn_speed_margin {s.warn_speed_margin:g}")
+        if z < s.min_damping_ratio - NEUTRAL:
+            reasons.append(f"damping ratio {z:.4g} below min_damping_ratio {s.min_damping_ratio:g}")
+        if on and not reasons:
+            reasons.append("within hysteresis band")
+        p.warning = on
+        p.reason = "; ".join(reasons) if reasons else "ok"
+        return p
+
+
+# --------------------------------------------------------------------------- snapshots
+_INPUT_FIELDS = ("value", "t", "t_any", "latest_invalid", "latest_bad_value", "received", "invalid")
+
+
+def snapshot(logic: MonitorLogic) -> dict:
+    """The logic's state as JSON-able data (recorded when a recording starts, so a
+    replay of a session that began mid-flight starts from the same state).
+    The envelope itself is identified by key in the config, not stored here."""
+    def inp(st):
+        return {f: getattr(st, f) for f in _INPUT_FIELDS}
+    ex, exf = logic.exact, logic.exact_flutter
+    return {
+        "inputs": {st.name: inp(st) for st in (logic.fold, logic.airspeed, logic.command,
+                                               logic.joints)},
+        "latch": logic._latch.on, "predicted_latch": logic._plat.on,
+        "exact": None if ex is None else {
+            "psi": ex.psi, "speed": ex.speed, "eta_re": [float(e.real) for e in ex.eta],
+            "eta_im": [float(e.imag) for e in ex.eta], "converged": ex.converged,
+            "method": ex.method, "seconds": ex.seconds},
+        "exact_t": logic.exact_t,
+        "exact_flutter": None if exf is None else dict(exf.__dict__),
+        "exact_flutter_t": logic.exact_flutter_t,
+        "evaluations": logic.evaluations,
+    }
+
+
+def restore(logic: MonitorLogic, snap: dict) -> None:
+    """Inverse of :func:`snapshot` (envelope and settings are set separately)."""
+    for st in (logic.fold, logic.airspeed, logic.command, logic.joints):
+        d = snap.get("inputs", {}).get(st.name)
+        if d:
+            for f in _INPUT_FIELDS:
+                setattr(st, f, dict(d[f]) if f == "invalid" else d[f])
+    logic._latch.on = bool(snap.get("latch", False))
+    logic._plat.on = bool(snap.get("predicted_latch", False))
+    ex = snap.get("exact")
+    logic.exact = None if ex is None else ExactState(
+        ex["psi"], ex["speed"], np.array(ex["eta_re"]) + 1j * np.array(ex["eta_im"]),
+        ex["converged"], ex["method"], ex["seconds"])
+    logic.exact_t = snap.get("exact_t")
+    exf = snap.get("exact_flutter")
+    logic.exact_flutter = None if exf is None else ExactFlutter(**exf)
+    logic.exact_flutter_t = snap.get("exact_flutter_t")
+    logic.evaluations = int(snap.get("evaluations", 0))

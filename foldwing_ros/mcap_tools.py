@@ -1,0 +1,686 @@
+"""Session files: ``recover`` a cut MCAP, ``replay`` a session through the core offline.
+
+Neither needs rclpy: messages are decoded with ``mcap_ros2`` from the schemas
+in the file.  Command lines (also wired as ``foldwing mcap recover FILE`` and
+``foldwing replay FILE`` by the foldwing CLI)::
+
+    python -m foldwing_ros.mcap_tools recover SESSION.mcap [-o OUT.mcap]
+    python -m foldwing_ros.mcap_tools replay  SESSION.mcap [--rebuild] [--json]
+    python -m foldwing_ros.mcap_tools info    SESSION.mcap
+
+**recover** reads the file linearly and keeps every complete record up to the
+first damaged or missing byte (a session killed with ``kill -9`` loses only
+the chunk being filled, at most ``recording.flush_period``), then writes a
+finished file (data end, summary with chunk indexes and statistics, footer):
+in place by default (the original is kept as ``FILE.orig``), or to ``-o``.
+
+**replay** feeds the recorded inputs (and the recorded exact-solver results)
+through the same :class:`foldwing_ros.logic.MonitorLogic`, with the envelope
+named in the recorded ``~/config`` (from the envelope cache, or rebuilt from
+the core with ``--rebuild``), at the recorded times, and compares every
+recorded output.  It also re-solves every recorded exact state (and up to
+``--flutter-checks`` exact flutter speeds) with the core.  Tolerances:
+margins and speeds 1e-9 relative (same code, same envelope); exact η 1e-8
+relative (the solver converges to 1e-10); exact flutter speed 1e-6 relative
+(its refinement tolerance).  Exit status 0 when everything agrees, 1 on any
+mismatch (with a report), 2 when the file cannot be replayed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from typing import Iterator, Optional
+
+import numpy as np
+
+__all__ = ["recover", "RecoverResult", "read_session", "replay", "ReplayReport", "main",
+           "recover_main", "replay_main", "is_complete"]
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+# --------------------------------------------------------------------------- reading
+def is_complete(path: str) -> bool:
+    """True if the file ends with a footer and the magic (a finished MCAP)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            n = f.tell()
+            if n < 2 * len(MAGIC) + 29:
+                return False
+            f.seek(n - len(MAGIC) - 29)
+            tail = f.read()
+    except OSError:
+        return False
+    return tail.endswith(MAGIC) and tail[0] == 0x02
+
+
+def _records(f, size: int):
+    """(record, error): every complete record in file order, then the reason it
+    stopped (None at a clean end)."""
+    from mcap.stream_reader import StreamReader
+    reader = StreamReader(f, skip_magic=False, record_size_limit=max(size, 1 << 20),
+                          validate_crcs=True)
+    it = reader.records
+    while True:
+        try:
+            rec = next(it)
+        except StopIteration:
+            return
+        except Exception as exc:                 # truncated or damaged: stop here
+            yield None, f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+            return
+        yield rec, None
+
+
+@dataclass
+class RecoverResult:
+    path: str
+    output: str
+    complete: bool                      # the input was already a finished file
+    messages: int = 0
+    channels: int = 0
+    schemas: int = 0
+    metadata: int = 0
+    stopped_at: str = ""                # why reading stopped (empty: clean end)
+    first_time: Optional[int] = None
+    last_time: Optional[int] = None
+
+    def text(self) -> str:
+        if self.complete:
+            return f"{self.path}: already complete ({self.messages} messages); nothing to do"
+        span = ((self.last_time - self.first_time) * 1e-9
+                if self.first_time is not None and self.last_time is not None else 0.0)
+        return (f"{self.path}: recovered {self.messages} messages on {self.channels} channels "
+                f"({span:.3f} s), {self.metadata} metadata records -> {self.output}"
+                + (f"; the input stopped at: {self.stopped_at}" if self.stopped_at else ""))
+
+
+def recover(path: str, output: Optional[str] = None, force: bool = False,
+            keep_original: bool = True) -> RecoverResult:
+    """Rewrite the readable part of ``path`` as a finished MCAP (see module doc).
+
+    ``output`` None rewrites in place (original kept as ``path + '.orig'`` if
+    ``keep_original``).  A file that is already complete is left alone unless
+    ``force``.
+    """
+    from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
+    from mcap.writer import CompressionType, Writer
+
+    complete = is_complete(path)
+    size = os.path.getsize(path)
+    res = RecoverResult(path, output or path, complete)
+    if complete and not force:
+        res.messages = sum(1 for _ in read_session(path))
+        return res
+    out_dir = os.path.dirname(os.path.abspath(output or path))
+    fd, tmp = tempfile.mkstemp(dir=out_dir, suffix=".mcap.tmp")
+    try:
+        with open(path, "rb") as f, os.fdopen(fd, "wb") as g:
+            w = None
+            schema_map: dict[int, int] = {}
+            chan_map: dict[int, int] = {}
+            profile, library = "ros2", "foldwing_ros recover"
+            pending_schemas: dict[int, Schema] = {}
+            for rec, err in _records(f, size):
+                if err is not None:
+                    res.stopped_at = err
+                    break
+                if isinstance(rec, Header):
+                    profile = rec.profile
+                    library = f"{rec.library} (recovered by foldwing_ros)"
+                    continue
+                if w is None:
+                    w = Writer(g, chunk_size=256 * 1024, compression=CompressionType.NONE)
+                    w.start(profile=profile, library=library)
+                if isinstance(rec, Schema):
+                    if rec.id not in schema_map:
+                        pending_schemas[rec.id] = rec
+                        schema_map[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+                        res.schemas += 1
+                elif isinstance(rec, Channel):
+                    if rec.id not in chan_map:
+                        chan_map[rec.id] = w.register_channel(
+                            rec.topic, rec.message_encoding, schema_map.get(rec.schema_id, 0),
+                            dict(rec.metadata))
+                        res.channels += 1
+                elif isinstance(rec, Message):
+                    if rec.channel_id not in chan_map:
+                        continue
+                    w.add_message(chan_map[rec.channel_id], rec.log_time, rec.data,
+                                  rec.publish_time, rec.sequence)
+                    res.messages += 1
+                    if res.first_time is None:
+                        res.first_time = rec.log_time
+                    res.last_time = rec.log_time
+                elif isinstance(rec, Metadata):
+                    w.add_metadata(rec.name, dict(rec.metadata))
+                    res.metadata += 1
+                elif isinstance(rec, Attachment):
+                    w.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type,
+                                     rec.data)
+            if w is None:
+                raise ValueError(f"{path}: no MCAP header: nothing to recover")
+            w.finish()
+        if output is None:
+            if keep_original:
+                shutil.copy2(path, path + ".orig")
+            os.replace(tmp, path)
+        else:
+            os.replace(tmp, output)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return res
+
+
+@dataclass
+class SessionMessage:
+    topic: str
+    type_name: str
+    log_time: int
+    publish_time: int
+    msg: object
+
+
+def read_session(path: str, errors: Optional[list] = None) -> Iterator[SessionMessage]:
+    """Decoded messages in file order (which is the node's recording order).
+
+    Reads linearly, so a cut file yields everything up to the cut; the reason
+    reading stopped is appended to ``errors`` if given.
+    """
+    from mcap.records import Channel, Message, Schema
+    from mcap_ros2.decoder import DecoderFactory
+    factory = DecoderFactory()
+    schemas: dict = {}
+    channels: dict = {}
+    decoders: dict = {}
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        for rec, err in _records(f, size):
+            if err is not None:
+                if errors is not None:
+                    errors.append(err)
+                return
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is None:
+                    continue
+                dec = decoders.get(ch.id)
+                if dec is None:
+                    dec = factory.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
+                    decoders[ch.id] = dec
+                sch = schemas.get(ch.schema_id)
+                yield SessionMessage(ch.topic, sch.name if sch else "", rec.log_time,
+                                     rec.publish_time, dec(rec.data) if dec else rec.data)
+
+
+def read_metadata(path: str) -> dict:
+    """name → {key: value} of the metadata records (linear read)."""
+    from mcap.records import Metadata
+    out = {}
+    with open(path, "rb") as f:
+        for rec, err in _records(f, os.path.getsize(path)):
+            if err is not None:
+                break
+            if isinstance(rec, Metadata):
+                out[rec.name] = dict(rec.metadata)
+    return out
+
+
+# --------------------------------------------------------------------------- replay
+@dataclass
+class Mismatch:
+    t: int
+    topic: str
+    what: str
+    recorded: object
+    replayed: object
+
+    def text(self, t0: int) -> str:
+        return (f"t={(self.t - t0) * 1e-9:9.4f} s  {self.topic}  {self.what}: "
+                f"recorded {self.recorded!r}, replayed {self.replayed!r}")
+
+
+@dataclass
+class ReplayReport:
+    path: str
+    messages: int = 0
+    inputs: int = 0
+    outputs_compared: int = 0
+    values_compared: int = 0
+    evaluations: int = 0
+    exact_checked: int = 0
+    exact_max_rel: float = 0.0
+    flutter_checked: int = 0
+    flutter_max_rel: float = 0.0
+    mismatches: list = field(default_factory=list)
+    n_mismatches: int = 0
+    envelopes: list = field(default_factory=list)
+    errors: list = field(default_factory=list)
+    t0: int = 0
+    t1: int = 0
+    levels: dict = field(default_factory=dict)
+    warnings_on: float = 0.0
+    min_speed_margin: float = math.inf
+    min_damping: float = math.inf
+    max_airspeed: float = 0.0
+    fold_range: tuple = (math.inf, -math.inf)
+    counts: dict = field(default_factory=dict)
+    seconds: float = 0.0
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.n_mismatches == 0 and not self.errors
+
+    def summary(self) -> dict:
+        return {
+            "file": self.path, "ok": self.ok, "duration_s": (self.t1 - self.t0) * 1e-9,
+            "messages": self.messages, "inputs": self.inputs, "evaluations": self.evaluations,
+            "outputs_compared": self.outputs_compared, "values_compared": self.values_compared,
+            "mismatches": self.n_mismatches, "exact_states_rechecked": self.exact_checked,
+            "exact_max_rel_diff": self.exact_max_rel, "exact_flutter_rechecked": self.flutter_checked,
+            "exact_flutter_max_rel_diff": self.flutter_max_rel, "envelopes": self.envelopes,
+            "levels_s": self.levels, "warning_s": self.warnings_on,
+            "min_speed_margin": None if not math.isfinite(self.min_speed_margin) else self.min_speed_margin,
+            "min_damping_margin": None if not math.isfinite(self.min_damping) else self.min_damping,
+            "max_airspeed_mps": self.max_airspeed,
+            "fold_angle_range_deg": [math.degrees(x) if math.isfinite(x) else None
+                                     for x in self.fold_range],
+            "counts": self.counts, "errors": self.errors, "replay_seconds": self.seconds,
+        }
+
+    def text(self) -> str:
+        s = self.summary()
+        lines = [f"session {self.path}",
+                 f"  {s['duration_s']:.2f} s, {self.messages} messages ({self.inputs} inputs); "
+                 f"{self.evaluations} evaluations replayed in {self.seconds:.2f} s",
+                 f"  envelope(s): " + ", ".join(self.envelopes),
+                 f"  airspeed up to {self.max_airspeed:.2f} m/s; fold angle "
+                 f"{s['fold_angle_range_deg'][0] if s['fold_angle_range_deg'][0] is not None else float('nan'):.1f}"
+                 f" … {s['fold_angle_range_deg'][1] if s['fold_angle_range_deg'][1] is not None else float('nan'):.1f}°",
+                 "  time at level: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.levels.items())
+                 + f"; warning on {self.warnings_on:.2f} s",
+                 f"  least speed margin {s['min_speed_margin']}, least damping ratio "
+                 f"{s['min_damping_margin']}",
+                 f"  compared {self.outputs_compared} recorded outputs ({self.values_compared} "
+                 f"values): {self.n_mismatches} mismatches",
+                 f"  exact states re-solved: {self.exact_checked} (max rel. diff "
+                 f"{self.exact_max_rel:.1e}); exact flutter speeds re-solved: "
+                 f"{self.flutter_checked} (max rel. diff {self.flutter_max_rel:.1e})"]
+        for e in self.errors:
+            lines.append(f"  ERROR: {e}")
+        for m in self.mismatches[:20]:
+            lines.append("  MISMATCH " + m.text(self.t0))
+        if self.n_mismatches > 20:
+            lines.append(f"  … and {self.n_mismatches - 20} more")
+        lines.append("  REPLAY OK" if self.ok else "  REPLAY FAILED")
+        return "\n".join(lines)
+
+
+def _close(a: float, b: float, rtol: float) -> bool:
+    a, b = float(a), float(b)
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    if math.isinf(a) or math.isinf(b):
+        return a == b
+    return abs(a - b) <= rtol * max(1.0, abs(a), abs(b))
+
+
+class _Envelopes:
+    """Envelopes by key: from the cache, or rebuilt from the recorded document."""
+
+    def __init__(self, cache_dir: Optional[str], rebuild: bool, workers: int):
+        self.cache_dir, self.rebuild, self.workers = cache_dir, rebuild, workers
+        self._by_key: dict = {}
+        self.sources: list = []
+
+    def get(self, key: str, doc: dict):
+        from .envelope import (EnvelopeBuild, Grid, envelope_key, load_cached, save_cached,
+                               wing_from_key)
+        if key in self._by_key:
+            return self._by_key[key]
+        wing = wing_from_key(doc["wing"])
+        grid = Grid(**doc["grid"])
+        now_key, _ = envelope_key(wing, doc["aero"], grid)
+        env = None
+        if not self.rebuild and self.cache_dir and now_key == key:
+            env = load_cached(self.cache_dir, key)
+            src = "cache"
+        if env is None:
+            t = time.monotonic()
+            env = EnvelopeBuild(wing, doc["aero"], grid, self.workers).result()
+            src = f"rebuilt from the core in {time.monotonic() - t:.1f} s"
+            if self.cache_dir and not self.rebuild:
+                try:
+                    save_cached(self.cache_dir, env)
+                except OSError:
+                    pass
+        note = "" if now_key == key else (f" (recorded with core {doc.get('core_version')}; "
+                                          f"rebuilt with this core: key {now_key[:12]})")
+        self.sources.append(f"{key[:12]} {doc['aero']} ψ step {grid.fold_step_deg:g}° "
+                            f"[{src}]{note}")
+        self._by_key[key] = env
+        return env
+
+
+def replay(path: str, cache_dir: Optional[str] = None, rebuild: bool = False,
+           workers: int = 2, flutter_checks: int = 10, verify_exact: bool = True,
+           rtol: float = 1e-9) -> ReplayReport:
+    """Replay a session (see module doc); returns the report (``report.ok``)."""
+    from .envelope import default_cache_dir, exact_flutter, exact_state
+    from .logic import LEVEL_NAMES, MonitorLogic, Settings, restore
+    from .topics import parse_envelope, parse_exact_flutter, parse_exact_state, status_values
+
+    t_start = time.monotonic()
+    rep = ReplayReport(path)
+    rep.metadata = read_metadata(path)
+    envs = _Envelopes(cache_dir if cache_dir is not None else default_cache_dir(), rebuild,
+                      workers)
+    logic: Optional[MonitorLogic] = None
+    node = rep.metadata.get("foldwing", {}).get("node", "/foldwing_monitor")
+    topics = {}
+    out = {}
+    status = None
+    last_eval_t = None
+    last_level_t = None
+    errors: list = []
+
+    def setup_topics(cfg):
+        nonlocal node, topics, out
+        node = cfg.get("node", node)
+        topics = {v: k for k, v in cfg.get("topics", {}).items() if v}
+        out = {node + "/" + k: k for k in (
+            "damping_margin", "flutter_speed", "speed_margin", "flutter_warning", "modes",
+            "predicted/damping_margin", "predicted/flutter_speed", "predicted/speed_margin",
+            "predicted/flutter_warning", "envelope", "exact/state", "exact/flutter", "config")}
+        out["/diagnostics"] = "diagnostics"
+
+    def mism(t, topic, what, a, b):
+        rep.n_mismatches += 1
+        if len(rep.mismatches) < 200:
+            rep.mismatches.append(Mismatch(t, topic, what, a, b))
+
+    def cmp_float(t, topic, what, a, b, tol=rtol):
+        rep.values_compared += 1
+        if not _close(a, b, tol):
+            mism(t, topic, what, a, b)
+
+    for m in read_session(path, errors):
+        rep.messages += 1
+        if rep.t0 == 0:
+            rep.t0 = m.log_time
+        rep.t1 = m.log_time
+        t = m.log_time
+        kind = out.get(m.topic)
+        if m.topic.endswith("/config") and (kind == "config" or logic is None):
+            cfg = json.loads(m.msg.data)
+            setup_topics(cfg)
+            settings = Settings(**cfg["settings"])
+            if logic is None:
+                logic = MonitorLogic(settings, cfg.get("fold_joint", "fold"))
+            logic.settings = settings
+            logic.fold_joint = cfg.get("fold_joint", logic.fold_joint)
+            env = None
+            if cfg.get("envelope_key"):
+                try:
+                    env = envs.get(cfg["envelope_key"], cfg["envelope_doc"])
+                except Exception as exc:
+                    rep.errors.append(f"envelope {cfg['envelope_key'][:12]}: {exc}")
+                    break
+            if env is not logic.envelope:
+                logic.set_envelope(env)
+            logic.envelope_state = cfg.get("envelope_state", "ready" if env else "building")
+            logic.envelope_stale = bool(cfg.get("envelope_stale", False))
+            if "snapshot" in cfg:
+                restore(logic, cfg["snapshot"])
+            continue
+        if logic is None:
+            continue                                    # nothing before the first config
+        inp = topics.get(m.topic)
+        if inp is not None:
+            rep.inputs += 1
+            if inp == "fold_angle":
+                logic.on_fold_angle(m.msg.data, t)
+            elif inp == "airspeed":
+                logic.on_airspeed(m.msg.data, t)
+            elif inp == "fold_angle_command":
+                logic.on_command(m.msg.data, t)
+            elif inp == "joint_states":
+                logic.on_joint_state(list(m.msg.name), list(m.msg.position), t)
+            continue
+        if kind in ("exact/state", "exact/flutter"):
+            if kind == "exact/state":
+                ex = parse_exact_state(m.msg.data)
+                logic.on_exact(ex, t)
+                if verify_exact and logic.envelope is not None:
+                    again = exact_state(logic.envelope, ex.psi, ex.speed)
+                    rel = float(np.max(np.abs(again.eta - ex.eta) / np.abs(ex.eta)))
+                    rep.exact_checked += 1
+                    rep.exact_max_rel = max(rep.exact_max_rel, rel)
+                    rep.values_compared += 1
+                    if not rel <= 1e-8:
+                        mism(t, m.topic, "exact eta (re-solved)", ex.eta.tolist(),
+                             again.eta.tolist())
+            else:
+                ex = parse_exact_flutter(m.msg.data)
+                logic.on_exact_flutter(ex, t)
+                if verify_exact and rep.flutter_checked < flutter_checks and logic.envelope:
+                    again = exact_flutter(logic.envelope, ex.psi)
+                    a, b = ex.critical_speed, again.critical_speed
+                    rel = 0.0 if a == b else abs(a - b) / max(abs(a), 1e-300)
+                    rep.flutter_checked += 1
+                    rep.flutter_max_rel = max(rep.flutter_max_rel, rel)
+                    rep.values_compared += 1
+                    if not rel <= 1e-6:
+                        mism(t, m.topic, "exact critical speed (re-solved)", a, b)
+            continue
+        if kind == "envelope":
+            if logic.envelope is not None:
+                rec = parse_envelope(m.msg.data)
+                mine = logic.envelope.table()
+                rep.outputs_compared += 1
+                rep.values_compared += 1
+                if rec.shape != mine.shape or not all(
+                        _close(x, y, rtol) for x, y in zip(rec.ravel(), mine.ravel())):
+                    mism(t, m.topic, "envelope table", rec.tolist()[:3], mine.tolist()[:3])
+            continue
+        if kind is None:
+            continue
+        # an output: one evaluation per distinct output time
+        if t != last_eval_t:
+            status = logic.evaluate(t)
+            last_eval_t = t
+            rep.evaluations += 1
+            if last_level_t is not None:
+                dt = (t - last_level_t[0]) * 1e-9
+                name = LEVEL_NAMES[last_level_t[1]]
+                rep.levels[name] = rep.levels.get(name, 0.0) + dt
+                if last_level_t[2]:
+                    rep.warnings_on += dt
+            last_level_t = (t, status.level, status.warning)
+            if math.isfinite(status.speed_margin):
+                rep.min_speed_margin = min(rep.min_speed_margin, status.speed_margin)
+            if math.isfinite(status.damping_margin):
+                rep.min_damping = min(rep.min_damping, status.damping_margin)
+            if math.isfinite(status.airspeed):
+                rep.max_airspeed = max(rep.max_airspeed, status.airspeed)
+            if math.isfinite(status.fold_angle):
+                rep.fold_range = (min(rep.fold_range[0], status.fold_angle),
+                                  max(rep.fold_range[1], status.fold_angle))
+        st = status
+        p = st.prediction
+        rep.outputs_compared += 1
+        if kind == "damping_margin":
+            cmp_float(t, m.topic, "data", m.msg.data, st.damping_margin)
+        elif kind == "flutter_speed":
+            cmp_float(t, m.topic, "data", m.msg.data, st.flutter_speed)
+        elif kind == "speed_margin":
+            cmp_float(t, m.topic, "data", m.msg.data, st.speed_margin)
+        elif kind == "flutter_warning":
+            rep.values_compared += 1
+            if bool(m.msg.data) != st.warning:
+                mism(t, m.topic, "data", bool(m.msg.data), st.warning)
+        elif kind == "predicted/damping_margin":
+            cmp_float(t, m.topic, "data", m.msg.data, p.damping_margin)
+        elif kind == "predicted/flutter_speed":
+            cmp_float(t, m.topic, "data", m.msg.data, p.flutter_speed)
+        elif kind == "predicted/speed_margin":
+            cmp_float(t, m.topic, "data", m.msg.data, p.speed_margin)
+        elif kind == "predicted/flutter_warning":
+            rep.values_compared += 1
+            if bool(m.msg.data) != p.warning:
+                mism(t, m.topic, "data", bool(m.msg.data), p.warning)
+        elif kind == "modes":
+            rec = np.asarray(m.msg.data, float)
+            mine = np.column_stack([st.mode_freq, st.mode_zeta]).ravel() if len(
+                st.mode_freq) else np.zeros(0)
+            rep.values_compared += 1
+            if rec.shape != mine.shape or not all(_close(x, y, rtol) for x, y in zip(rec, mine)):
+                mism(t, m.topic, "data", rec.tolist(), mine.tolist())
+        elif kind == "diagnostics":
+            flutter = [s for s in m.msg.status if s.name.endswith(": flutter")]
+            if not flutter:
+                continue
+            d = flutter[0]
+            level = d.level if isinstance(d.level, int) else int.from_bytes(bytes(d.level), "little")
+            rep.values_compared += 1
+            if level != st.level:
+                mism(t, m.topic, "level", LEVEL_NAMES.get(level, level), st.level_name)
+            kv = {k.key: k.value for k in d.values}
+            rep.counts = {k: int(v) for k, v in kv.items()
+                          if (k.endswith(".received") or ".invalid" in k or k.endswith(".dropped"))
+                          and v.lstrip("-").isdigit()}
+            mine_kv = status_values(st)
+            mine_kv.update({k: str(v) for k, v in logic.counts().items()})
+            for k, v in mine_kv.items():
+                if k not in kv:
+                    continue
+                rep.values_compared += 1
+                a, b = kv[k], v
+                try:
+                    fa, fb = float(a), float(b)
+                    ok = _close(fa, fb, rtol)
+                except ValueError:
+                    ok = a == b
+                if not ok:
+                    mism(t, m.topic, f"diagnostics {k}", a, b)
+    if last_level_t is not None and rep.t1 > last_level_t[0]:
+        dt = (rep.t1 - last_level_t[0]) * 1e-9
+        name = LEVEL_NAMES[last_level_t[1]]
+        rep.levels[name] = rep.levels.get(name, 0.0) + dt
+    rep.envelopes = envs.sources
+    if logic is None:
+        rep.errors.append("no ~/config message: not a foldwing_monitor session")
+    for e in errors:
+        rep.errors.append(f"file cut or damaged after {rep.messages} messages ({e}); "
+                          f"run `foldwing mcap recover {path}` first")
+    rep.seconds = time.monotonic() - t_start
+    return rep
+
+
+# --------------------------------------------------------------------------- command lines
+def recover_main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="foldwing mcap recover",
+                                 description="rewrite a cut/truncated MCAP session as a valid file")
+    ap.add_argument("file")
+    ap.add_argument("-o", "--output", help="write here instead of in place")
+    ap.add_argument("--force", action="store_true", help="rewrite even a complete file")
+    ap.add_argument("--no-backup", action="store_true",
+                    help="in place: do not keep the original as FILE.orig")
+    a = ap.parse_args(argv)
+    try:
+        r = recover(a.file, a.output, force=a.force, keep_original=not a.no_backup)
+    except (OSError, ValueError) as exc:
+        print(f"foldwing mcap recover: {exc}", file=sys.stderr)
+        return 2
+    print(r.text())
+    return 0
+
+
+def replay_main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="foldwing replay",
+                                 description="replay a foldwing_monitor session through the core "
+                                             "and compare with the recorded outputs")
+    ap.add_argument("file")
+    ap.add_argument("--rebuild", action="store_true",
+                    help="rebuild the envelope from the core instead of the cache")
+    ap.add_argument("--cache-dir", default=None, help="envelope cache directory")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--flutter-checks", type=int, default=10,
+                    help="re-solve at most this many recorded exact flutter speeds")
+    ap.add_argument("--no-exact", action="store_true", help="do not re-solve exact results")
+    ap.add_argument("--json", action="store_true", help="print the summary as JSON")
+    a = ap.parse_args(argv)
+    if not os.path.isfile(a.file):
+        print(f"foldwing replay: {a.file}: no such file", file=sys.stderr)
+        return 2
+    try:
+        rep = replay(a.file, a.cache_dir, a.rebuild, a.workers, a.flutter_checks,
+                     not a.no_exact)
+    except Exception as exc:
+        print(f"foldwing replay: {a.file}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
+    if a.json:
+        s = rep.summary()
+        s["mismatch_list"] = [m.text(rep.t0) for m in rep.mismatches[:50]]
+        print(json.dumps(s, indent=1, default=str))
+    else:
+        print(rep.text())
+    if rep.errors and rep.messages == 0:
+        return 2
+    return 0 if rep.ok else 1
+
+
+def info_main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="foldwing mcap info")
+    ap.add_argument("file")
+    a = ap.parse_args(argv)
+    errs: list = []
+    counts: dict = {}
+    t0 = t1 = None
+    for m in read_session(a.file, errs):
+        counts[(m.topic, m.type_name)] = counts.get((m.topic, m.type_name), 0) + 1
+        t0 = m.log_time if t0 is None else t0
+        t1 = m.log_time
+    print(f"{a.file}: {'complete' if is_complete(a.file) else 'NOT finished (recover it)'}, "
+          f"{sum(counts.values())} messages, "
+          f"{((t1 or 0) - (t0 or 0)) * 1e-9:.3f} s")
+    for name, md in read_metadata(a.file).items():
+        print(f"  metadata {name}: " + ", ".join(f"{k}={v if len(v) < 60 else v[:57] + '...'}"
+                                                for k, v in md.items()))
+    for (topic, tn), n in sorted(counts.items()):
+        print(f"  {n:8d}  {topic}  [{tn}]")
+    for e in errs:
+        print(f"  stopped: {e}")
+    return 0
+
+
+def main(argv=None) -> int:
+    """``python -m foldwing_ros.mcap_tools recover|replay|info ...``"""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    cmds = {"recover": recover_main, "replay": replay_main, "info": info_main}
+    if not argv or argv[0] not in cmds:
+        print("usage: python -m foldwing_ros.mcap_tools {recover,replay,info} FILE [options]",
+              file=sys.stderr)
+        return 2
+    return cmds[argv[0]](argv[1:])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

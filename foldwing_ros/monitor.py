@@ -1,0 +1,792 @@
+"""``monitor``: the live flutter monitor node ``foldwing_monitor`` (docs/ros.md).
+
+A thin ROS 2 adapter: subscriptions feed :class:`foldwing_ros.logic.MonitorLogic`
+(envelope look-ups, microseconds), publishers and services report its
+:class:`~foldwing_ros.logic.Status`.  The expensive work never runs in an
+executor callback:
+
+* the envelope is built (or loaded from the disk cache) by a plain thread that
+  drives spawned worker processes, and handed over through a mailbox;
+* the exact refinement of the current state runs in a child process
+  (:class:`foldwing_ros.worker.ExactWorker`);
+* recording is a bounded queue drained by the recorder's own thread.
+
+Callback groups: inputs, the publish timer and hand-overs share one mutually
+exclusive group (so the logic is single-threaded and a recorded session
+replays in order); ``~/check`` is in its own reentrant group and answers from
+the same logic under a lock (microseconds) even while the envelope is being
+rebuilt; ``~/set_recording`` and ``~/reload`` are in a third group.
+
+Run:  ``ros2 run foldwing_ros monitor --ros-args --params-file config/monitor.yaml``
+or ``python -m foldwing_ros.monitor``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Optional
+
+import rclpy
+import rclpy.parameter
+import rclpy.signals
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64, Float64MultiArray, MultiArrayDimension, String
+from std_srvs.srv import SetBool, Trigger
+
+import foldwing_core
+from foldwing_core.aero import MODELS
+
+from . import topics as T
+from .envelope import (Envelope, EnvelopeBuild, ExactFlutter, ExactState, Grid,
+                       default_cache_dir, envelope_key, load_cached, load_wing, save_cached,
+                       wing_key)
+from .logic import ERROR, OK, WARN, MonitorLogic, Settings, Status, snapshot
+from .recorder import Recorder, qos_yaml, session_filename
+from .worker import ExactWorker
+
+__all__ = ["FlutterMonitor", "main", "PACKAGE_VERSION"]
+
+PACKAGE_VERSION = foldwing_core.__version__
+
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+#: parameters whose change needs a new envelope
+ENVELOPE_PARAMS = ("wing", "aero_model", "n_modes", "envelope.fold_step_deg",
+                   "envelope.u_max", "envelope.speed_step")
+SETTINGS_PARAMS = ("warn_speed_margin", "critical_speed_margin", "min_damping_ratio",
+                   "hysteresis", "stale_timeout")
+
+
+def _frange(lo, hi):
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+def _irange(lo, hi):
+    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+
+
+#: name → (default, description, range or None, read_only)
+PARAMETERS = {
+    "wing": ("duke", "preset name (duke, goland) or path to a YAML/JSON wing file", None, False),
+    "aero_model": ("unsteady", "aerodynamic model: steady | quasi_steady | unsteady", None, False),
+    "n_modes": (6, "number of still-air modes tracked", _irange(1, 12), False),
+    "envelope.fold_step_deg": (2.0, "envelope fold-angle grid step, deg", _frange(0.5, 45.0), False),
+    "envelope.u_max": (60.0, "envelope top airspeed, m/s (above it: outside the envelope)",
+                       _frange(1.0, 1000.0), False),
+    "envelope.speed_step": (0.5, "envelope airspeed grid step, m/s", _frange(0.05, 10.0), False),
+    "envelope.workers": (2, "processes used to build the envelope", _irange(1, 16), False),
+    "envelope.cache_dir": ("", "envelope cache directory ('' = $XDG_CACHE_HOME/foldwing/envelopes)",
+                           None, False),
+    "envelope.use_cache": (True, "load/save the envelope from/to the cache", None, False),
+    "warn_speed_margin": (0.15, "warn when U > (1 - this) * U_crit", _frange(0.0, 0.99), False),
+    "critical_speed_margin": (0.05, "ERROR when U > (1 - this) * U_crit", _frange(0.001, 0.99),
+                              False),
+    "min_damping_ratio": (0.0, "warn when the least modal damping ratio is below this",
+                          _frange(-1.0, 0.99), False),
+    "hysteresis": (0.02, "the warning clears only this far (speed margin; x0.1 for damping) "
+                         "above its threshold", _frange(0.0, 0.49), False),
+    "stale_timeout": (0.5, "s without fold_angle or airspeed -> STALE", _frange(0.01, 3600.0),
+                      False),
+    "publish_rate": (10.0, "Hz of diagnostics, flutter_warning, modes, predicted/*",
+                     _frange(0.1, 1000.0), False),
+    "exact_rate": (20.0, "Hz limit of exact refinements of the current state (0 = off)",
+                   _frange(0.0, 1000.0), False),
+    "log_period": (0.0, "s between one-line status logs (0 = only on level changes)",
+                   _frange(0.0, 3600.0), False),
+    "recording.enabled": (False, "record the session to MCAP", None, False),
+    "recording.directory": (".", "directory of foldwing_<UTC>.mcap session files", None, False),
+    "recording.flush_period": (0.5, "s between chunk flushes (at most this much is lost on a "
+                                    "crash)", _frange(0.05, 1.0), False),
+    "fold_joint": ("fold", "name of the fold hinge in joint_states", None, False),
+    "topics.fold_angle": ("fold_angle", "fold angle input (std_msgs/Float64, rad)", None, True),
+    "topics.airspeed": ("airspeed", "airspeed input (std_msgs/Float64, m/s)", None, True),
+    "topics.fold_angle_command": ("fold_angle_command",
+                                  "commanded fold angle (std_msgs/Float64, rad)", None, True),
+    "topics.joint_states": ("joint_states", "optional sensor_msgs/JointState input ('' = off)",
+                            None, True),
+}
+
+
+def _guarded(fn):
+    """A callback that logs and counts an unexpected exception instead of
+    letting it stop the executor (the node never crashes on input)."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(self, *args, **kwargs):
+        try:
+            return fn(self, *args, **kwargs)
+        except Exception as exc:                                  # pragma: no cover
+            self.internal_errors += 1
+            self.last_internal_error = f"{fn.__name__}: {type(exc).__name__}: {exc}"
+            self.get_logger().error(f"internal error in {self.last_internal_error}",
+                                    throttle_duration_sec=1.0)
+            return kwargs.get("response", args[-1] if fn.__name__.startswith("_srv") else None)
+    return wrapper
+
+
+class FlutterMonitor(Node):
+    """The flutter monitor (node name ``foldwing_monitor``); see the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__("foldwing_monitor", **kwargs)
+        # guards self.logic and orders the recording: every change of the logic and
+        # the messages it causes are written under it, so a replay sees them in order
+        self._lock = threading.RLock()
+        self.internal_errors = 0
+        self.last_internal_error = ""
+        self._declare()
+        p = self._p
+        self.logic = MonitorLogic(self._settings(), fold_joint=p("fold_joint"))
+        self._last_t = 0
+        self._t_lock = threading.Lock()
+        self._last_level: Optional[int] = None
+        self._last_warning: Optional[bool] = None
+        self._last_pwarning: Optional[bool] = None
+        self._last_log = 0.0
+        self._closing = False
+        self._seq: dict[str, int] = {}
+        self.dropped: dict[str, int] = {}
+        self.recorder: Optional[Recorder] = None
+        self.recording_error = ""
+        self.recorded_files: list[str] = []
+        self._mail_env: Optional[tuple] = None        # (env, wing spec) from the builder
+        self._mail_exact: list = []
+        self._mail_lock = threading.Lock()
+        self._build: Optional[EnvelopeBuild] = None
+        self._build_gen = 0
+        self._build_spec = ""
+        self._env_spec: Optional[dict] = None         # what the active envelope was built for
+
+        self._g_in = MutuallyExclusiveCallbackGroup()
+        self._g_check = ReentrantCallbackGroup()
+        self._g_ctl = MutuallyExclusiveCallbackGroup()
+
+        pub = self.create_publisher
+        self.pub_damping = pub(Float64, "~/damping_margin", RELIABLE)
+        self.pub_flutter = pub(Float64, "~/flutter_speed", RELIABLE)
+        self.pub_margin = pub(Float64, "~/speed_margin", RELIABLE)
+        self.pub_warning = pub(Bool, "~/flutter_warning", LATCHED)
+        self.pub_modes = pub(Float64MultiArray, "~/modes", RELIABLE)
+        self.pub_p_damping = pub(Float64, "~/predicted/damping_margin", RELIABLE)
+        self.pub_p_flutter = pub(Float64, "~/predicted/flutter_speed", RELIABLE)
+        self.pub_p_margin = pub(Float64, "~/predicted/speed_margin", RELIABLE)
+        self.pub_p_warning = pub(Bool, "~/predicted/flutter_warning", LATCHED)
+        self.pub_envelope = pub(Float64MultiArray, "~/envelope", LATCHED)
+        self.pub_exact_state = pub(Float64MultiArray, "~/exact/state", RELIABLE)
+        self.pub_exact_flutter = pub(Float64MultiArray, "~/exact/flutter", RELIABLE)
+        self.pub_config = pub(String, "~/config", LATCHED)
+        self.pub_diag = pub(DiagnosticArray, "/diagnostics", RELIABLE)
+        self._latched = {self.pub_warning, self.pub_p_warning, self.pub_envelope, self.pub_config}
+
+        sub = self.create_subscription
+        self.sub_fold = sub(Float64, p("topics.fold_angle"), self._on_fold,
+                            qos_profile_sensor_data, callback_group=self._g_in)
+        self.sub_air = sub(Float64, p("topics.airspeed"), self._on_airspeed,
+                           qos_profile_sensor_data, callback_group=self._g_in)
+        self.sub_cmd = sub(Float64, p("topics.fold_angle_command"), self._on_command,
+                           qos_profile_sensor_data, callback_group=self._g_in)
+        self.sub_joints = None
+        if p("topics.joint_states"):
+            self.sub_joints = sub(JointState, p("topics.joint_states"), self._on_joints,
+                                  qos_profile_sensor_data, callback_group=self._g_in)
+
+        self.create_service(Trigger, "~/check", self._srv_check, callback_group=self._g_check)
+        self.create_service(SetBool, "~/set_recording", self._srv_recording,
+                            callback_group=self._g_ctl)
+        self.create_service(Trigger, "~/reload", self._srv_reload, callback_group=self._g_ctl)
+
+        self._timer = self.create_timer(1.0 / p("publish_rate"), self._on_timer,
+                                        callback_group=self._g_in)
+        self.exact = ExactWorker(self._exact_state_cb, self._exact_flutter_cb,
+                                 rate=p("exact_rate") or 1.0)
+        self._exact_on = p("exact_rate") > 0
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._applied)
+        self._start_envelope(reason="start-up")
+        if p("recording.enabled"):
+            self._start_recording()
+        self.get_logger().info(
+            f"foldwing_monitor {PACKAGE_VERSION}: wing {p('wing')!r}, model {p('aero_model')}, "
+            f"inputs {self.sub_fold.topic_name}, {self.sub_air.topic_name}, "
+            f"{self.sub_cmd.topic_name}" + (f", {self.sub_joints.topic_name}"
+                                             if self.sub_joints else ""))
+
+    # ------------------------------------------------------------------ parameters
+    def _declare(self) -> None:
+        for name, (default, desc, rng, ro) in PARAMETERS.items():
+            kw = {}
+            if rng is not None:
+                kw["floating_point_range" if isinstance(rng[0], FloatingPointRange)
+                   else "integer_range"] = rng
+            ptype = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+                     float: ParameterType.PARAMETER_DOUBLE,
+                     str: ParameterType.PARAMETER_STRING}[type(default)]
+            self.declare_parameter(name, default, ParameterDescriptor(
+                name=name, type=ptype, description=desc, read_only=ro, **kw))
+
+    def _p(self, name: str):
+        return self.get_parameter(name).value
+
+    def _settings(self, overrides: Optional[dict] = None) -> Settings:
+        vals = {n: self._p(n) for n in SETTINGS_PARAMS}
+        vals.update(overrides or {})
+        return Settings(**{k: float(v) for k, v in vals.items()})
+
+    def _validate(self, params) -> SetParametersResult:
+        """Cross-field checks (rclpy already enforced types and ranges); reject with a reason."""
+        new = {p.name: p.value for p in params}
+        try:
+            if SETTINGS_PARAMS and any(n in new for n in SETTINGS_PARAMS):
+                self._settings({k: v for k, v in new.items() if k in SETTINGS_PARAMS}).validate()
+            if "aero_model" in new and new["aero_model"] not in MODELS:
+                raise ValueError(f"aero_model = {new['aero_model']!r} is unknown; allowed: "
+                                 f"{', '.join(MODELS)}")
+            if "wing" in new:
+                load_wing(new["wing"])
+            g = {"fold_step_deg": new.get("envelope.fold_step_deg", self._p("envelope.fold_step_deg")),
+                 "u_max": new.get("envelope.u_max", self._p("envelope.u_max")),
+                 "du": new.get("envelope.speed_step", self._p("envelope.speed_step")),
+                 "n_modes": new.get("n_modes", self._p("n_modes"))}
+            Grid(**g)
+            if "recording.directory" in new and not str(new["recording.directory"]).strip():
+                raise ValueError("recording.directory is empty")
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _applied(self, params) -> None:
+        names = {p.name for p in params}
+        if names & set(SETTINGS_PARAMS):
+            with self._lock:
+                self.logic.settings = self._settings()
+                self._publish_config()
+        if "fold_joint" in names:
+            with self._lock:
+                self.logic.fold_joint = self._p("fold_joint")
+                self._publish_config()
+        if "publish_rate" in names:
+            self._timer.cancel()
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(1.0 / self._p("publish_rate"), self._on_timer,
+                                            callback_group=self._g_in)
+        if "exact_rate" in names:
+            r = self._p("exact_rate")
+            self._exact_on = r > 0
+            self.exact.rate = r or 1.0
+        if names & set(ENVELOPE_PARAMS):
+            self._start_envelope(reason="parameter change")
+        if "recording.enabled" in names:
+            if self._p("recording.enabled"):
+                self._start_recording()
+            else:
+                self._stop_recording()
+
+    # ------------------------------------------------------------------ envelope
+    def _grid(self) -> Grid:
+        return Grid(float(self._p("envelope.fold_step_deg")), float(self._p("envelope.u_max")),
+                    float(self._p("envelope.speed_step")), int(self._p("n_modes")))
+
+    def _start_envelope(self, reason: str) -> None:
+        """Load or build the envelope for the current parameters in a thread; the
+        current envelope (if any) keeps serving, flagged, until it is ready."""
+        spec = self._p("wing")
+        aero = self._p("aero_model")
+        grid = self._grid()
+        cache_dir = self._p("envelope.cache_dir") or default_cache_dir()
+        use_cache = bool(self._p("envelope.use_cache"))
+        workers = int(self._p("envelope.workers"))
+        if self._build is not None:
+            self._build.cancel()
+            self._build = None
+        self._build_gen += 1
+        gen = self._build_gen
+        with self._lock:
+            if self.logic.envelope is not None:
+                self.logic.envelope_stale = True
+                self.logic.envelope_state = "rebuilding"
+            else:
+                self.logic.envelope_state = "building"
+            self._publish_config()
+
+        def run():
+            t0 = time.monotonic()
+            try:
+                wing = load_wing(spec)
+                key, _ = envelope_key(wing, aero, grid)
+                env = load_cached(cache_dir, key) if use_cache else None
+                source = "cache"
+                if env is None:
+                    self.get_logger().info(
+                        f"building envelope {key[:12]} ({reason}): {len(grid.psi)} fold angles x "
+                        f"{len(grid.speeds)} speeds x {grid.n_modes} modes on {workers} processes")
+                    build = EnvelopeBuild(wing, aero, grid, workers)
+                    if gen != self._build_gen:
+                        build.cancel()
+                        return
+                    self._build = build
+                    env = build.result()
+                    source = f"built in {env.build_seconds:.1f} s"
+                    if use_cache:
+                        try:
+                            save_cached(cache_dir, env)
+                        except OSError as exc:
+                            self.get_logger().warning(f"envelope cache not written: {exc}")
+                if gen != self._build_gen:
+                    return
+                with self._mail_lock:
+                    self._mail_env = (env, {"wing": spec, "aero_model": aero, "source": source,
+                                            "seconds": time.monotonic() - t0})
+            except Exception as exc:                       # reported, never fatal
+                if gen != self._build_gen or self._closing:
+                    return
+                msg = " ".join(f"error: {type(exc).__name__}: {exc}".split())
+                self.get_logger().error(f"envelope failed: {msg}")
+                with self._lock:
+                    self.logic.envelope_state = msg
+                    self._publish_config()
+        threading.Thread(target=run, name="foldwing-envelope", daemon=True).start()
+
+    def _take_envelope(self) -> None:
+        with self._mail_lock:
+            mail, self._mail_env = self._mail_env, None
+        if mail is None:
+            b = self._build
+            if b is not None:
+                done, total = b.progress
+                st = self.logic.envelope_state
+                if st.startswith(("building", "rebuilding")):
+                    self.logic.envelope_state = f"{st.split()[0]} {done}/{total}"
+            return
+        env, info = mail
+        self._build = None
+        self.logic.set_envelope(env, "ready", stale=False)
+        self._env_spec = info
+        self.exact.set_envelope(env)
+        self.get_logger().info(
+            f"envelope {env.key[:12]} ready ({info['source']}; {info['seconds']:.2f} s): "
+            f"{info['wing']}, {info['aero_model']}, U_crit {float(env.critical_speed.min()):.3f}"
+            f" … {float(env.critical_speed.max()):.3f} m/s over ψ = 0 … 90°")
+        self._publish_envelope(env)
+        self._publish_config()
+
+    # ------------------------------------------------------------------ time, recording
+    def _now(self) -> int:
+        """Receive/evaluation time, ns, strictly increasing (replay aligns on it)."""
+        with self._t_lock:
+            t = self.get_clock().now().nanoseconds
+            if t <= self._last_t:
+                t = self._last_t + 1
+            self._last_t = t
+            return t
+
+    def _record(self, topic: str, type_name: str, msg, t: int) -> None:
+        rec = self.recorder
+        if rec is not None and rec.active:
+            rec.write(topic, type_name, serialize_message(msg), t)
+
+    def _publish(self, pub, msg, t: int) -> None:
+        pub.publish(msg)
+        rec = self.recorder
+        if rec is not None and rec.active:
+            rec.write(pub.topic_name, T.TYPE_OF[type(msg)], serialize_message(msg), t)
+
+    def _metadata(self) -> dict:
+        p = self._p
+        wing_fields = {}
+        try:
+            wing_fields = wing_key(load_wing(p("wing")))
+        except ValueError:
+            pass
+        env = self.logic.envelope
+        return {"foldwing": {
+            "package": "foldwing_ros", "package_version": PACKAGE_VERSION,
+            "core_version": foldwing_core.__version__, "node": self.get_fully_qualified_name(),
+            "wing": p("wing"), "wing_fields": json.dumps(wing_fields),
+            "aero_model": p("aero_model"), "grid": json.dumps(self._grid().__dict__),
+            "envelope_key": env.key if env is not None else "",
+            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "config": json.dumps(self._config_dict()),
+        }}
+
+    def _start_recording(self) -> str:
+        with self._lock:
+            return self._start_recording_locked()
+
+    def _start_recording_locked(self) -> str:
+        if self.recorder is not None and self.recorder.active:
+            return self.recorder.path
+        directory = os.path.expanduser(str(self._p("recording.directory")))
+        try:
+            path = session_filename(directory)
+            rec = Recorder(path, self._metadata(), float(self._p("recording.flush_period")))
+        except OSError as exc:
+            self.recording_error = f"recording not started: {exc}"
+            self.get_logger().error(self.recording_error)
+            return ""
+        for pub in self._latched:
+            rel = pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+            rec.set_qos(pub.topic_name, qos_yaml(rel, True, 1))
+        self.recording_error = ""
+        self.recorder = rec
+        self.recorded_files.append(path)
+        self.get_logger().info(f"recording session to {path}")
+        # latched state first, so a replay (or a late ros2 bag play) starts from it
+        t = self._now()
+        cfg = self._config_msg(with_snapshot=True)
+        self._record(self.pub_config.topic_name, "std_msgs/msg/String", cfg, t)
+        env = self.logic.envelope
+        if env is not None:
+            self._record(self.pub_envelope.topic_name, "std_msgs/msg/Float64MultiArray",
+                         T.envelope_msg(env), t)
+        return path
+
+    def _stop_recording(self) -> str:
+        with self._lock:
+            rec, self.recorder = self.recorder, None
+        if rec is None:
+            return ""
+        rec.close()
+        if rec.error:
+            self.recording_error = rec.error
+        self.get_logger().info(f"recording stopped: {rec.path} ({rec.stats.written} messages)")
+        return rec.path
+
+    # ------------------------------------------------------------------ inputs
+    def _count_drops(self, topic: str, info) -> None:
+        try:
+            n = int(info["publication_sequence_number"])
+        except (KeyError, TypeError, ValueError):
+            return
+        last = self._seq.get(topic)
+        if last is not None and last < n <= last + 1_000_000:
+            gap = n - last - 1
+            if gap:
+                self.dropped[topic] = self.dropped.get(topic, 0) + gap
+        self._seq[topic] = n
+
+    def _after_state_input(self, t: int) -> None:
+        st = self.logic.evaluate(t)
+        self._publish(self.pub_damping, Float64(data=float(st.damping_margin)), t)
+        self._publish(self.pub_flutter, Float64(data=float(st.flutter_speed)), t)
+        self._publish(self.pub_margin, Float64(data=float(st.speed_margin)), t)
+        if st.warning != self._last_warning:
+            self._publish(self.pub_warning, Bool(data=st.warning), t)
+            self._last_warning = st.warning
+        if self._exact_on and math.isfinite(st.fold_angle) and math.isfinite(st.airspeed):
+            self.exact.request(st.fold_angle, st.airspeed)
+        self._note_level(st)
+
+    @_guarded
+    def _on_fold(self, msg: Float64, info=None) -> None:
+        with self._lock:
+            t = self._now()
+            self._count_drops("fold_angle", info)
+            self._record(self.sub_fold.topic_name, "std_msgs/msg/Float64", msg, t)
+            self.logic.on_fold_angle(msg.data, t)
+            self._after_state_input(t)
+
+    @_guarded
+    def _on_airspeed(self, msg: Float64, info=None) -> None:
+        with self._lock:
+            t = self._now()
+            self._count_drops("airspeed", info)
+            self._record(self.sub_air.topic_name, "std_msgs/msg/Float64", msg, t)
+            self.logic.on_airspeed(msg.data, t)
+            self._after_state_input(t)
+
+    @_guarded
+    def _on_joints(self, msg: JointState, info=None) -> None:
+        with self._lock:
+            t = self._now()
+            self._count_drops("joint_states", info)
+            self._record(self.sub_joints.topic_name, "sensor_msgs/msg/JointState", msg, t)
+            self.logic.on_joint_state(msg.name, msg.position, t)
+            self._after_state_input(t)
+
+    @_guarded
+    def _on_command(self, msg: Float64, info=None) -> None:
+        with self._lock:
+            t = self._now()
+            self._count_drops("fold_angle_command", info)
+            self._record(self.sub_cmd.topic_name, "std_msgs/msg/Float64", msg, t)
+            self.logic.on_command(msg.data, t)
+            st = self.logic.evaluate(t)
+            self._publish_prediction(st, t)
+
+    # ------------------------------------------------------------------ exact results
+    def _exact_state_cb(self, res: ExactState, key: str) -> None:
+        with self._mail_lock:
+            self._mail_exact.append(("state", res, key))
+
+    def _exact_flutter_cb(self, res: ExactFlutter, key: str) -> None:
+        with self._mail_lock:
+            self._mail_exact.append(("flutter", res, key))
+
+    def _take_exact(self, t: int) -> None:
+        with self._mail_lock:
+            mail, self._mail_exact = self._mail_exact, []
+        env = self.logic.envelope
+        for kind, res, key in mail:
+            if env is None or key != env.key:
+                continue
+            if kind == "state":
+                self.logic.on_exact(res, t)
+                self._publish(self.pub_exact_state, T.exact_state_msg(res), t)
+            else:
+                self.logic.on_exact_flutter(res, t)
+                self._publish(self.pub_exact_flutter, T.exact_flutter_msg(res), t)
+
+    # ------------------------------------------------------------------ timer
+    @_guarded
+    def _on_timer(self) -> None:
+        if self._closing:
+            return
+        with self._lock:
+            self._take_envelope()
+            t = self._now()
+            self._take_exact(t)
+            t = self._now()
+            st = self.logic.evaluate(t)
+            counts = self.logic.counts()
+            self._publish(self.pub_warning, Bool(data=st.warning), t)
+            self._last_warning = st.warning
+            self._publish(self.pub_modes, T.modes_msg(st), t)
+            self._publish_prediction(st, t)
+            self._publish(self.pub_diag, self._diagnostics(st, counts, t), t)
+        self._note_level(st)
+        period = float(self._p("log_period"))
+        if period > 0 and time.monotonic() - self._last_log >= period:
+            self._last_log = time.monotonic()
+            self.get_logger().info(self._status_line(st))
+
+    def _publish_prediction(self, st: Status, t: int) -> None:
+        pr = st.prediction
+        if self.logic.command.t_any is None:
+            return
+        self._publish(self.pub_p_damping, Float64(data=float(pr.damping_margin)), t)
+        self._publish(self.pub_p_flutter, Float64(data=float(pr.flutter_speed)), t)
+        self._publish(self.pub_p_margin, Float64(data=float(pr.speed_margin)), t)
+        self._publish(self.pub_p_warning, Bool(data=bool(pr.warning)), t)
+        if pr.warning != self._last_pwarning:
+            self._last_pwarning = pr.warning
+            if pr.warning:
+                self.get_logger().warning(
+                    f"predicted: fold to {math.degrees(pr.fold_angle):.1f}° at the current "
+                    f"airspeed is NOT safe: {pr.reason}")
+
+    def _note_level(self, st: Status) -> None:
+        if st.level != self._last_level:
+            self._last_level = st.level
+            line = self._status_line(st)
+            if st.level == OK:
+                self.get_logger().info(line)
+            elif st.level == WARN:
+                self.get_logger().warning(line)
+            else:
+                self.get_logger().error(line)
+
+    @staticmethod
+    def _status_line(st: Status) -> str:
+        def f(x, fmt):
+            return format(x, fmt) if math.isfinite(x) else "  n/a"
+        return (f"[{st.level_name:5s}] ψ={f(math.degrees(st.fold_angle), '5.1f')}° "
+                f"U={f(st.airspeed, '6.2f')} m/s  U_crit={f(st.critical_speed, '6.2f')} m/s  "
+                f"speed margin={f(st.speed_margin, '+.3f')}  ζ_min={f(st.damping_margin, '+.4f')}"
+                f"  warning={'YES' if st.warning else 'no '}  {st.reason}")
+
+    # ------------------------------------------------------------------ messages
+    def _config_dict(self, with_snapshot: bool = False) -> dict:
+        """The ~/config document: what the logic runs with (replay rebuilds it from this)."""
+        env = self.logic.envelope
+        s = self.logic.settings
+        d = {"package_version": PACKAGE_VERSION, "core_version": foldwing_core.__version__,
+             "node": self.get_fully_qualified_name(),
+             "wing": self._p("wing"), "aero_model": self._p("aero_model"),
+             "grid": self._grid().__dict__,
+             "settings": dict(s.__dict__), "fold_joint": self.logic.fold_joint,
+             "topics": {"fold_angle": self.sub_fold.topic_name,
+                        "airspeed": self.sub_air.topic_name,
+                        "fold_angle_command": self.sub_cmd.topic_name,
+                        "joint_states": self.sub_joints.topic_name if self.sub_joints else ""},
+             "envelope_key": env.key if env is not None else "",
+             "envelope_doc": env.doc if env is not None else None,
+             "envelope_state": self.logic.envelope_state,
+             "envelope_stale": self.logic.envelope_stale}
+        if with_snapshot:
+            d["snapshot"] = snapshot(self.logic)
+        return d
+
+    def _config_msg(self, with_snapshot: bool = False) -> String:
+        return String(data=json.dumps(self._config_dict(with_snapshot), sort_keys=True))
+
+    def _publish_config(self) -> None:
+        with self._lock:
+            self._publish(self.pub_config, self._config_msg(), self._now())
+
+    def _publish_envelope(self, env: Envelope) -> None:
+        self._publish(self.pub_envelope, T.envelope_msg(env), self._now())
+
+    def _diagnostics(self, st: Status, counts: dict, t: int) -> DiagnosticArray:
+        arr = DiagnosticArray()
+        arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(t, 1_000_000_000)
+        kv = T.status_values(st)
+        kv.update({"wing": str(self._p("wing")), "aero_model": str(self._p("aero_model")),
+                   "envelope_state": self.logic.envelope_state})
+        kv.update({k: str(v) for k, v in counts.items()})
+        kv["internal_errors"] = str(self.internal_errors)
+        if self.last_internal_error:
+            kv["last_internal_error"] = self.last_internal_error
+        for topic in ("fold_angle", "airspeed", "fold_angle_command", "joint_states"):
+            kv[f"{topic}.dropped"] = str(self.dropped.get(topic, 0))
+        main = DiagnosticStatus(level=bytes([st.level]), name="foldwing_monitor: flutter",
+                                message=st.reason, hardware_id=str(self._p("wing")),
+                                values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+        rec = self.recorder
+        if rec is not None and rec.error and not self.recording_error:
+            self.recording_error = rec.error
+            self.get_logger().error(f"{rec.error}; monitoring continues")
+        if self.recording_error:
+            rlevel, rmsg = ERROR, self.recording_error
+        elif rec is not None and rec.active:
+            rlevel, rmsg = OK, f"recording to {rec.path}"
+        else:
+            rlevel, rmsg = OK, "not recording"
+        rvals = {"file": rec.path if rec is not None else "", "error": self.recording_error}
+        if rec is not None:
+            rvals.update({"messages_written": str(rec.stats.written),
+                          "messages_dropped": str(rec.stats.dropped),
+                          "bytes": str(rec.stats.bytes)})
+        recd = DiagnosticStatus(level=bytes([rlevel]), name="foldwing_monitor: recording",
+                                message=rmsg, hardware_id=str(self._p("wing")),
+                                values=[KeyValue(key=k, value=str(v)) for k, v in rvals.items()])
+        ex = self.exact
+        elevel = WARN if ex.errors and ex.last_error else OK
+        exd = DiagnosticStatus(
+            level=bytes([elevel]), name="foldwing_monitor: exact solver",
+            message=ex.last_error or ("running" if self._exact_on else "off"),
+            hardware_id=str(self._p("wing")),
+            values=[KeyValue(key=k, value=str(v)) for k, v in {
+                "computed": ex.computed, "errors": ex.errors, "restarts": ex.restarts,
+                "last_seconds": ex.last_seconds, "rate_hz": self._p("exact_rate")}.items()])
+        arr.status = [main, recd, exd]
+        return arr
+
+    # ------------------------------------------------------------------ services
+    @_guarded
+    def _srv_check(self, request, response):
+        with self._lock:
+            t = max(self.get_clock().now().nanoseconds, self._last_t)
+            st = self.logic.evaluate(t, commit=False)
+        response.success = st.safe
+        response.message = json.dumps(st.check_dict(), sort_keys=True)
+        return response
+
+    @_guarded
+    def _srv_recording(self, request, response):
+        if request.data:
+            path = self._start_recording()
+            response.success = bool(path)
+            response.message = path if path else self.recording_error
+        else:
+            path = self._stop_recording()
+            response.success = True
+            response.message = path if path else "was not recording"
+            if self.recording_error and path:
+                response.message = f"{path} ({self.recording_error})"
+        # keep the parameter in step (its apply callback is idempotent)
+        if response.success and bool(self._p("recording.enabled")) != bool(request.data):
+            self.set_parameters([rclpy.parameter.Parameter("recording.enabled",
+                                                           value=bool(request.data))])
+        return response
+
+    @_guarded
+    def _srv_reload(self, request, response):
+        try:
+            wing = load_wing(self._p("wing"))
+            key, _ = envelope_key(wing, self._p("aero_model"), self._grid())
+        except ValueError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        self._start_envelope(reason="~/reload")
+        response.success = True
+        response.message = f"loading envelope {key[:12]} (old one serves, flagged, until ready)"
+        return response
+
+    # ------------------------------------------------------------------ shutdown
+    def close(self) -> None:
+        """Stop workers, finish the recording (idempotent)."""
+        if self._closing:
+            return
+        self._closing = True
+        self._build_gen += 1
+        if self._build is not None:
+            self._build.cancel()
+        self.exact.stop()
+        self._stop_recording()
+
+
+def main(argv: Optional[list] = None) -> int:
+    """Entry point of ``ros2 run foldwing_ros monitor`` and ``python -m foldwing_ros.monitor``."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    sys.setswitchinterval(0.0005)              # short GIL hand-over: ~/check stays fast
+    if hasattr(signal, "SIGXFSZ"):             # file-size limit: EFBIG instead of death
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    args = sys.argv if argv is None else argv
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node = None
+    executor = MultiThreadedExecutor(num_threads=4)
+    try:
+        node = FlutterMonitor()
+        executor.add_node(node)
+        spinner = threading.Thread(target=executor.spin, name="foldwing-executor", daemon=True)
+        spinner.start()
+        while not stop.wait(0.2):
+            if not spinner.is_alive():
+                break
+        node.get_logger().info("shutting down")
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            files = list(node.recorded_files)
+        else:
+            files = []
+        executor.shutdown(timeout_sec=2.0)
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+        for f in files:
+            print(f"session: {f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
