@@ -26,9 +26,14 @@ setup(
         ("share/" + package_name + "/config", glob("config/*")),
     ],
     python_requires=">=3.10",
-    install_requires=["numpy>=1.24", "scipy>=1.10", "pyyaml>=5.1"],
+    # mcap + mcap-ros2-support: session recording, `foldwing mcap recover`, `foldwing replay`
+    # (pure Python; replay and recover need no ROS).  rclpy and the message packages
+    # come from ROS 2 (package.xml) or, in a venv, from the ros-jazzy-* wheels (scripts/test).
+    install_requires=["numpy>=1.24", "scipy>=1.10", "pyyaml>=5.1",
+                      "mcap>=1.1,<2", "mcap-ros2-support>=0.5,<1"],
     extras_require={
-        "test": ["pytest>=7", "hypothesis>=6", "matplotlib>=3.6", "pyyaml>=5.1"],
+        "test": ["pytest>=7", "hypothesis>=6", "matplotlib>=3.6", "pyyaml>=5.1",
+                 "rosbags>=0.9"],
         "plot": ["matplotlib>=3.6"],
     },
     zip_safe=True,
@@ -39,6 +44,8 @@ setup(
     entry_points={
         "console_scripts": [
             "foldwing = foldwing_core.cli:main",
+            "monitor = foldwing_ros.monitor:main",
+            "sim_controller = foldwing_ros.sim_controller:main",
         ],
     },
 )

@@ -9,3 +9,5 @@ sim_controller:
     reliable: true                 # false: best-effort publishers
     print_period: 1.0
     wait_for_monitor: 10.0         # s to wait for a subscriber before starting the script
+    wait_for_envelope: 300.0       # s to wait for the monitor's envelope (0 = do not wait)
+    monitor: /foldwing_monitor

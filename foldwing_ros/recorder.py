@@ -21,8 +21,6 @@ import time
 from dataclasses import dataclass
 from typing import Optional
 
-from mcap.writer import CompressionType, Writer
-
 from .msgdefs import schema_text
 
 __all__ = ["Recorder", "RecorderStats", "session_filename", "qos_yaml"]
@@ -127,6 +125,10 @@ class Recorder:
             raise OSError(f"recording directory {directory!r} does not exist")
         if not os.access(directory, os.W_OK | os.X_OK):
             raise OSError(f"recording directory {directory!r} is not writable")
+        try:
+            from mcap.writer import CompressionType, Writer
+        except ImportError as exc:                       # pragma: no cover
+            raise OSError(f"the mcap package is not installed ({exc})") from None
         self._f = _File(path)                  # OSError propagates to the caller
         try:
             self._w = Writer(self._f, chunk_size=chunk_size, compression=CompressionType.NONE)

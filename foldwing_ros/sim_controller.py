@@ -79,6 +79,8 @@ class SimController:
         n.declare_parameter("lead", 1.0)
         n.declare_parameter("print_period", 1.0)
         n.declare_parameter("wait_for_monitor", 10.0)
+        n.declare_parameter("wait_for_envelope", 0.0)
+        n.declare_parameter("monitor", "/foldwing_monitor")
         self.rate = float(n.get_parameter("rate").value)
         self.scale = float(n.get_parameter("time_scale").value)
         name = n.get_parameter("script").value
@@ -97,6 +99,31 @@ class SimController:
                        if n.get_parameter("publish_joint_states").value else None)
         self.total = duration(self.script) * self.scale
         self.sent = 0
+
+    def wait_for_envelope(self, timeout: float) -> bool:
+        """Wait (up to ``timeout`` s) for the monitor's latched ``envelope``: the
+        script then starts when the monitor can judge it."""
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import Float64MultiArray
+        got = []
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        topic = self.node.get_parameter("monitor").value.rstrip("/") + "/envelope"
+        sub = self.node.create_subscription(Float64MultiArray, topic, got.append, qos)
+        ex = SingleThreadedExecutor()
+        ex.add_node(self.node)
+        t0 = time.monotonic()
+        last = 0.0
+        while not got and time.monotonic() - t0 < timeout:
+            ex.spin_once(timeout_sec=0.2)
+            if time.monotonic() - last > 10:
+                last = time.monotonic()
+                print(f"sim_controller: waiting for the monitor's envelope on {topic} "
+                      f"({time.monotonic() - t0:.0f} s)", flush=True)
+        ex.remove_node(self.node)
+        self.node.destroy_subscription(sub)
+        return bool(got)
 
     def wait_for_subscribers(self, timeout: float) -> bool:
         """Wait (up to ``timeout`` s) until something subscribes to both inputs, so
@@ -152,6 +179,10 @@ def main(argv: Optional[list] = None) -> int:
     sim = None
     try:
         sim = SimController()
+        wait_env = float(sim.node.get_parameter("wait_for_envelope").value)
+        if wait_env > 0 and not sim.wait_for_envelope(wait_env):
+            print(f"sim_controller: no envelope from the monitor after {wait_env:g} s; "
+                  f"starting anyway", flush=True)
         sim.wait_for_subscribers(float(sim.node.get_parameter("wait_for_monitor").value))
         sim.run(stop)
         print(f"sim_controller: script finished ({sim.sent} samples)", flush=True)
