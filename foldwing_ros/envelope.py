@@ -200,6 +200,9 @@ class Envelope:
         uf = np.where(np.isfinite(self.flutter_speed), self.flutter_speed, np.inf)
         ud = np.where(np.isfinite(self.divergence_speed), self.divergence_speed, np.inf)
         self.critical_speed = np.minimum(uf, ud)
+        self._uf, self._ud = uf, ud
+        self._zf = np.concatenate([self.zeta, self.freq], axis=2)      # (P, S, 2M) real
+        self._crit_cache: dict = {}
 
     # ---- identity
     @property
@@ -243,16 +246,23 @@ class Envelope:
         mode), because every mode's ζ is continuous in ψ.  Measured errors:
         docs/ros.md.
         """
+        psi = float(psi)
+        hit = self._crit_cache.get(psi)
+        if hit is not None:
+            return hit
+        if len(self._crit_cache) > 256:
+            self._crit_cache.clear()
+        crit = self._flutter_at(psi)
+        self._crit_cache[psi] = crit
+        return crit
+
+    def _flutter_at(self, psi: float) -> "Critical":
         i, t = self._psi_cell(psi)
         j = min(i + 1, len(self.psi) - 1)
         near = i if t < 0.5 else j
         lin = float((1 - t) * self.critical_speed[i] + t * self.critical_speed[j])
-        uf = float((1 - t) * np.where(np.isfinite(self.flutter_speed), self.flutter_speed, np.inf)[i]
-                   + t * np.where(np.isfinite(self.flutter_speed), self.flutter_speed, np.inf)[j])
-        ud = float((1 - t) * np.where(np.isfinite(self.divergence_speed), self.divergence_speed,
-                                      np.inf)[i]
-                   + t * np.where(np.isfinite(self.divergence_speed), self.divergence_speed,
-                                  np.inf)[j])
+        uf = float((1 - t) * self._uf[i] + t * self._uf[j])
+        ud = float((1 - t) * self._ud[i] + t * self._ud[j])
         zc = (1 - t) * self.zeta[i] + t * self.zeta[j]              # (S, M)
         fc = (1 - t) * self.freq[i] + t * self.freq[j]
         cross, cmode, cfreq = math.inf, -1, float("nan")
@@ -296,8 +306,8 @@ class Envelope:
                         divergence_speed=ud if math.isfinite(ud) else math.inf,
                         linear=lin, crossing=cross)
 
-    def modes_at(self, psi: float, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(ζ[M], f[M] Hz, η[M] rad/s) at (ψ, U), bilinear; clamped to the grid."""
+    def modes_at(self, psi: float, speed: float, with_eta: bool = True):
+        """(ζ[M], f[M] Hz, η[M] rad/s or None) at (ψ, U), bilinear; clamped to the grid."""
         i, t = self._psi_cell(psi)
         j = min(i + 1, len(self.psi) - 1)
         y = min(max(speed, 0.0), self.u_max) / self._du
@@ -308,7 +318,9 @@ class Envelope:
 
         def bil(arr):
             return w00 * arr[i, a] + w01 * arr[i, b] + w10 * arr[j, a] + w11 * arr[j, b]
-        return bil(self.zeta), bil(self.freq), bil(self.eta)
+        zf = bil(self._zf)
+        m = self.eta.shape[2]
+        return zf[:m], zf[m:], (bil(self.eta) if with_eta else None)
 
     # ---- messages
     def table(self) -> np.ndarray:

@@ -302,7 +302,7 @@ class MonitorLogic:
     def _margins(self, psi: float, U: float):
         env = self.envelope
         c = env.flutter_at(psi)
-        zeta, freq, _ = env.modes_at(psi, U)
+        zeta, freq, _ = env.modes_at(psi, U, with_eta=False)
         k = int(np.argmin(zeta))
         z = float(zeta[k])
         if abs(z) <= NEUTRAL:

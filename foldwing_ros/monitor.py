@@ -38,7 +38,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
+                              SingleThreadedExecutor)
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
@@ -58,7 +59,7 @@ from .logic import ERROR, OK, WARN, MonitorLogic, Settings, Status, snapshot
 from .recorder import Recorder, qos_yaml, session_filename
 from .worker import ExactWorker
 
-__all__ = ["FlutterMonitor", "main", "PACKAGE_VERSION"]
+__all__ = ["FlutterMonitor", "MonitorRunner", "main", "PACKAGE_VERSION"]
 
 PACKAGE_VERSION = foldwing_core.__version__
 
@@ -198,7 +199,14 @@ class FlutterMonitor(Node):
         self.pub_diag = pub(DiagnosticArray, "/diagnostics", RELIABLE)
         self._latched = {self.pub_warning, self.pub_p_warning, self.pub_envelope, self.pub_config}
 
-        sub = self.create_subscription
+        # The input subscriptions live on a companion node without parameter services
+        # ("foldwing_monitor_io", same namespace), spun by its own single-threaded
+        # executor: rclpy rebuilds the wait set of every entity of a node per message,
+        # and the ~15 service/timer entities of this node would cut the input rate it
+        # can take by 4x (docs/ros.md).  Outputs are still published by this node.
+        self.io = rclpy.create_node("foldwing_monitor_io", namespace=self.get_namespace(),
+                                    context=self.context, start_parameter_services=False)
+        sub = self.io.create_subscription
         self.sub_fold = sub(Float64, p("topics.fold_angle"), self._on_fold,
                             qos_profile_sensor_data, callback_group=self._g_in)
         self.sub_air = sub(Float64, p("topics.airspeed"), self._on_airspeed,
@@ -497,7 +505,7 @@ class FlutterMonitor(Node):
         self._note_level(st)
 
     @_guarded
-    def _on_fold(self, msg: Float64, info=None) -> None:
+    def _on_fold(self, msg: Float64, info) -> None:
         with self._lock:
             t = self._now()
             self._count_drops("fold_angle", info)
@@ -506,7 +514,7 @@ class FlutterMonitor(Node):
             self._after_state_input(t)
 
     @_guarded
-    def _on_airspeed(self, msg: Float64, info=None) -> None:
+    def _on_airspeed(self, msg: Float64, info) -> None:
         with self._lock:
             t = self._now()
             self._count_drops("airspeed", info)
@@ -515,7 +523,7 @@ class FlutterMonitor(Node):
             self._after_state_input(t)
 
     @_guarded
-    def _on_joints(self, msg: JointState, info=None) -> None:
+    def _on_joints(self, msg: JointState, info) -> None:
         with self._lock:
             t = self._now()
             self._count_drops("joint_states", info)
@@ -524,7 +532,7 @@ class FlutterMonitor(Node):
             self._after_state_input(t)
 
     @_guarded
-    def _on_command(self, msg: Float64, info=None) -> None:
+    def _on_command(self, msg: Float64, info) -> None:
         with self._lock:
             t = self._now()
             self._count_drops("fold_angle_command", info)
@@ -745,10 +753,60 @@ class FlutterMonitor(Node):
         self._stop_recording()
 
 
+class MonitorRunner:
+    """Spins a :class:`FlutterMonitor`: its input node on one single-threaded executor
+    (thread ``foldwing-io``) and the node itself (services, timer, parameters) on
+    another (thread ``foldwing-ctl``), so ``~/check`` answers while inputs flood in.
+    ``FOLDWING_EXECUTOR=multi`` uses a 4-thread MultiThreadedExecutor for the latter."""
+
+    def __init__(self, node: "FlutterMonitor"):
+        self.node = node
+        self.stop_event = threading.Event()
+        kind = os.environ.get("FOLDWING_EXECUTOR", "single")
+        self.ctl = (MultiThreadedExecutor(num_threads=4, context=node.context) if kind == "multi"
+                    else SingleThreadedExecutor(context=node.context))
+        self.inp = SingleThreadedExecutor(context=node.context)
+        self.ctl.add_node(node)
+        self.inp.add_node(node.io)
+        self.threads = [threading.Thread(target=self._spin, args=(ex,), name=name, daemon=True)
+                        for ex, name in ((self.inp, "foldwing-io"), (self.ctl, "foldwing-ctl"))]
+
+    def _spin(self, ex) -> None:
+        while not self.stop_event.is_set() and self.node.context.ok():
+            try:
+                ex.spin_once(timeout_sec=0.1)
+            except ExternalShutdownException:
+                return
+
+    def start(self) -> "MonitorRunner":
+        for t in self.threads:
+            t.start()
+        return self
+
+    def alive(self) -> bool:
+        return all(t.is_alive() for t in self.threads)
+
+    def stop(self) -> list:
+        """Stop spinning, close the node (finish the recording); returns the session files."""
+        self.stop_event.set()
+        for t in self.threads:
+            t.join(5.0)
+        self.node.close()
+        files = list(self.node.recorded_files)
+        for ex in (self.inp, self.ctl):
+            ex.shutdown(timeout_sec=1.0)
+        self.node.io.destroy_node()
+        self.node.destroy_node()
+        return files
+
+
 def main(argv: Optional[list] = None) -> int:
-    """Entry point of ``ros2 run foldwing_ros monitor`` and ``python -m foldwing_ros.monitor``."""
+    """Entry point of ``ros2 run foldwing_ros monitor`` and ``python -m foldwing_ros.monitor``.
+
+    SIGINT and SIGTERM shut down cleanly: workers stop, the session file is
+    finished, and its path is printed (``session: PATH``)."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    sys.setswitchinterval(0.0005)              # short GIL hand-over: ~/check stays fast
+    sys.setswitchinterval(0.001)               # short GIL hand-over between our threads
     if hasattr(signal, "SIGXFSZ"):             # file-size limit: EFBIG instead of death
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     args = sys.argv if argv is None else argv
@@ -759,33 +817,26 @@ def main(argv: Optional[list] = None) -> int:
         stop.set()
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=4)
+    runner = None
+    files: list = []
+    code = 0
     try:
-        node = FlutterMonitor()
-        executor.add_node(node)
-        spinner = threading.Thread(target=executor.spin, name="foldwing-executor", daemon=True)
-        spinner.start()
+        runner = MonitorRunner(FlutterMonitor()).start()
         while not stop.wait(0.2):
-            if not spinner.is_alive():
+            if not runner.alive():
+                code = 1
                 break
-        node.get_logger().info("shutting down")
+        runner.node.get_logger().info("shutting down")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
-            node.close()
-            files = list(node.recorded_files)
-        else:
-            files = []
-        executor.shutdown(timeout_sec=2.0)
-        if node is not None:
-            node.destroy_node()
+        if runner is not None:
+            files = runner.stop()
         if rclpy.ok():
             rclpy.shutdown()
         for f in files:
             print(f"session: {f}", flush=True)
-    return 0
+    return code
 
 
 if __name__ == "__main__":

@@ -1,0 +1,337 @@
+"""Helpers to drive the monitor from tests and benchmarks (real rclpy).
+
+* :func:`ros_environment` — the environment a ROS 2 process needs here
+  (``AMENT_PREFIX_PATH`` including this interpreter's prefix, a domain id,
+  loopback discovery, a log directory);
+* :class:`Probe` — a node that publishes the monitor's inputs and records its
+  outputs, with blocking helpers (``wait_for``, ``check``, ``set_parameters``);
+* :func:`start_monitor` — the monitor as a subprocess (``python -m foldwing_ros.monitor``).
+* :func:`measure_latency` (``python -m foldwing_ros.testing latency``) — input →
+  published margin latency at a given rate, and ``~/check`` round trips.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import subprocess
+import sys
+import threading
+import time
+from typing import Callable, Optional
+
+__all__ = ["ros_environment", "Probe", "start_monitor", "stop_process", "TEST_GRID_PARAMS",
+           "measure_latency"]
+
+#: a small envelope grid for tests (7 fold angles, 4 modes): ~2–5 s to build
+TEST_GRID_PARAMS = {"envelope.fold_step_deg": 15.0, "envelope.u_max": 40.0,
+                    "envelope.speed_step": 0.5, "n_modes": 4}
+
+
+def ros_environment(log_dir: str, base: Optional[dict] = None) -> dict:
+    """os.environ plus what a ROS 2 process from the ROS wheels needs (set once per run)."""
+    env = dict(os.environ if base is None else base)
+    prefix = sys.prefix
+    paths = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if prefix not in paths:
+        paths.insert(0, prefix)
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join(paths)
+    env.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 200)))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    env["ROS_LOG_DIR"] = log_dir
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _param_args(params: dict) -> list[str]:
+    out = []
+    for k, v in params.items():
+        if isinstance(v, bool):
+            v = "true" if v else "false"
+        elif isinstance(v, str) and v == "":
+            v = "''"
+        out += ["-p", f"{k}:={v}"]
+    return out
+
+
+def start_monitor(params: dict, env: dict, log_path: str, executable: Optional[list] = None,
+                  preexec_fn=None) -> subprocess.Popen:
+    """The monitor as a subprocess; stdout+stderr go to ``log_path``."""
+    cmd = (executable or [sys.executable, "-m", "foldwing_ros.monitor"])
+    cmd = list(cmd) + ["--ros-args"] + _param_args(params)
+    log = open(log_path, "ab")
+    return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
+                            preexec_fn=preexec_fn)
+
+
+def stop_process(proc: subprocess.Popen, sig=None, timeout: float = 15.0) -> int:
+    import signal
+    if proc.poll() is None:
+        proc.send_signal(sig or signal.SIGINT)
+        try:
+            return proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+            return -9
+    return proc.returncode
+
+
+class Probe:
+    """Publishes inputs to and records outputs of the monitor ``monitor`` (a node name).
+
+    ``reliable`` selects the QoS of its input publishers (the monitor's
+    sensor-data subscriptions accept both).  Spins in its own thread.
+    """
+
+    OUT_FLOAT = ("damping_margin", "flutter_speed", "speed_margin", "predicted/damping_margin",
+                 "predicted/flutter_speed", "predicted/speed_margin")
+    OUT_BOOL = ("flutter_warning", "predicted/flutter_warning")
+
+    def __init__(self, monitor: str = "/foldwing_monitor", name: str = "probe",
+                 reliable: bool = True, inputs: str = ""):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,
+                               qos_profile_sensor_data)
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Bool, Float64, Float64MultiArray, String
+        from std_srvs.srv import SetBool, Trigger
+        from rcl_interfaces.srv import SetParameters
+
+        self.rclpy = rclpy
+        self.monitor = monitor.rstrip("/")
+        self.node = rclpy.create_node(name)
+        n = self.node
+        qos = (QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE) if reliable
+               else qos_profile_sensor_data)
+        pre = inputs.rstrip("/") + "/" if inputs else ""
+        self.Float64, self.JointState = Float64, JointState
+        self.pub_fold = n.create_publisher(Float64, pre + "fold_angle", qos)
+        self.pub_air = n.create_publisher(Float64, pre + "airspeed", qos)
+        self.pub_cmd = n.create_publisher(Float64, pre + "fold_angle_command", qos)
+        self.pub_js = n.create_publisher(JointState, pre + "joint_states", qos)
+        self._lock = threading.Lock()
+        self.history: dict[str, list] = {}
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        rel = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        for t in self.OUT_FLOAT:
+            n.create_subscription(Float64, f"{self.monitor}/{t}", self._store(t), rel)
+        for t in self.OUT_BOOL:
+            n.create_subscription(Bool, f"{self.monitor}/{t}", self._store(t), latched)
+        n.create_subscription(Float64MultiArray, f"{self.monitor}/envelope",
+                              self._store("envelope"), latched)
+        n.create_subscription(Float64MultiArray, f"{self.monitor}/modes", self._store("modes"), rel)
+        n.create_subscription(Float64MultiArray, f"{self.monitor}/exact/state",
+                              self._store("exact/state"), rel)
+        n.create_subscription(String, f"{self.monitor}/config", self._store("config"), latched)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._store("diagnostics"), rel)
+        self.cli_check = n.create_client(Trigger, f"{self.monitor}/check")
+        self.cli_rec = n.create_client(SetBool, f"{self.monitor}/set_recording")
+        self.cli_reload = n.create_client(Trigger, f"{self.monitor}/reload")
+        self.cli_params = n.create_client(SetParameters, f"{self.monitor}/set_parameters")
+        self._Trigger, self._SetBool, self._SetParameters = Trigger, SetBool, SetParameters
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(n)
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop and self.rclpy.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:                               # pragma: no cover
+                if self._stop:
+                    return
+
+    def _store(self, topic):
+        def cb(msg):
+            with self._lock:
+                self.history.setdefault(topic, []).append((time.monotonic(), msg))
+        return cb
+
+    # ---- inputs
+    def publish(self, fold: Optional[float] = None, speed: Optional[float] = None,
+                command: Optional[float] = None) -> None:
+        if fold is not None:
+            self.pub_fold.publish(self.Float64(data=float(fold)))
+        if speed is not None:
+            self.pub_air.publish(self.Float64(data=float(speed)))
+        if command is not None:
+            self.pub_cmd.publish(self.Float64(data=float(command)))
+
+    def publish_joints(self, names, positions) -> None:
+        self.pub_js.publish(self.JointState(name=list(names), position=[float(p) for p in positions]))
+
+    def hold(self, fold: float, speed: float, seconds: float, rate: float = 50.0,
+             command: Optional[float] = None) -> None:
+        """Publish a constant state for ``seconds`` at ``rate`` Hz."""
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            self.publish(fold, speed, command)
+            time.sleep(1.0 / rate)
+
+    # ---- outputs
+    def latest(self, topic: str):
+        with self._lock:
+            h = self.history.get(topic)
+            return h[-1][1] if h else None
+
+    def since(self, topic: str, t0: float) -> list:
+        with self._lock:
+            return [m for t, m in self.history.get(topic, []) if t >= t0]
+
+    def clear(self) -> None:
+        with self._lock:
+            keep = {k: v[-1:] for k, v in self.history.items()
+                    if k in ("envelope", "config", "flutter_warning", "predicted/flutter_warning")}
+            self.history = keep
+
+    def wait_for(self, pred: Callable[[], bool], timeout: float = 10.0, period: float = 0.05,
+                 keep_publishing: Optional[tuple] = None) -> bool:
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            if keep_publishing is not None:
+                self.publish(*keep_publishing)
+            if pred():
+                return True
+            time.sleep(period)
+        return pred()
+
+    def flutter_diag(self):
+        """The latest 'foldwing_monitor: flutter' DiagnosticStatus as (level, message, {k: v})."""
+        arr = self.latest("diagnostics")
+        if arr is None:
+            return None
+        for s in arr.status:
+            if s.name.endswith(": flutter"):
+                lvl = s.level if isinstance(s.level, int) else s.level[0]
+                return lvl, s.message, {kv.key: kv.value for kv in s.values}
+        return None
+
+    def diag(self, suffix: str):
+        arr = self.latest("diagnostics")
+        if arr is None:
+            return None
+        for s in arr.status:
+            if s.name.endswith(suffix):
+                lvl = s.level if isinstance(s.level, int) else s.level[0]
+                return lvl, s.message, {kv.key: kv.value for kv in s.values}
+        return None
+
+    # ---- services
+    def _call(self, client, request, timeout: float):
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {client.srv_name} not available")
+        fut = client.call_async(request)
+        t_end = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < t_end:
+            time.sleep(0.001)
+        if not fut.done():
+            raise TimeoutError(f"no answer from {client.srv_name} in {timeout} s")
+        return fut.result()
+
+    def check(self, timeout: float = 5.0) -> tuple[bool, dict]:
+        r = self._call(self.cli_check, self._Trigger.Request(), timeout)
+        return r.success, json.loads(r.message)
+
+    def set_recording(self, on: bool, timeout: float = 10.0):
+        r = self._call(self.cli_rec, self._SetBool.Request(data=bool(on)), timeout)
+        return r.success, r.message
+
+    def reload(self, timeout: float = 10.0):
+        r = self._call(self.cli_reload, self._Trigger.Request(), timeout)
+        return r.success, r.message
+
+    def set_parameters(self, params: dict, timeout: float = 10.0) -> list:
+        """[(successful, reason)] per parameter, via the monitor's set_parameters service."""
+        from rclpy.parameter import Parameter
+        req = self._SetParameters.Request()
+        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in params.items()]
+        r = self._call(self.cli_params, req, timeout)
+        return [(x.successful, x.reason) for x in r.results]
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(2.0)
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+
+
+# --------------------------------------------------------------------------- latency
+def measure_latency(rate: float = 100.0, seconds: float = 10.0, monitor: str = "/foldwing_monitor",
+                    check_calls: int = 200) -> dict:
+    """Latency input → published ``speed_margin`` and ``~/check`` round trips, against a
+    running monitor, in ms (p50/p99/max), with inputs sent/answered.
+
+    Each airspeed sample k is unique (U = 10 + k·1e-5 m/s at a fixed fold angle), and
+    speed_margin = 1 − U/U_crit identifies which input a margin answers, so drops do
+    not mis-pair samples.  Probe and monitor must share the clock (same machine).
+    """
+    import numpy as np
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+    rclpy.init()
+    pr = Probe(monitor, name="latency_probe")
+    got: list = []
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    pr.node.create_subscription(Float64, f"{monitor}/speed_margin",
+                                lambda m: got.append((time.perf_counter_ns(), m.data)), qos)
+    pr.wait_for(lambda: pr.latest("envelope") is not None, 300)
+    psi = math.radians(30.0)
+    pr.hold(psi, 10.0, 1.5)
+    time.sleep(0.3)
+    m0 = got[-1][1] if got else float("nan")
+    u_crit = 10.0 / (1.0 - m0)
+    got.clear()
+    n = int(rate * seconds)
+    t_sent = np.zeros(n, dtype=np.int64)
+    period = 1.0 / rate
+    t0 = time.perf_counter()
+    for k in range(n):
+        nxt = t0 + k * period
+        while True:
+            d = nxt - time.perf_counter()
+            if d <= 0:
+                break
+            time.sleep(min(d, 0.0005))
+        t_sent[k] = time.perf_counter_ns()
+        pr.pub_air.publish(Float64(data=10.0 + (k + 1) * 1e-5))
+    time.sleep(1.0)
+    lat = []
+    for t_recv, m in list(got):
+        k = int(round(((1.0 - m) * u_crit - 10.0) / 1e-5)) - 1
+        if 0 <= k < n:
+            lat.append((t_recv - t_sent[k]) * 1e-6)
+    checks = []
+    for _ in range(check_calls):
+        t = time.perf_counter()
+        pr.check()
+        checks.append((time.perf_counter() - t) * 1e3)
+        time.sleep(0.002)
+    lat = np.array(lat)
+    res = {"rate_hz": rate, "sent": n, "answered": int(len(lat)),
+           "latency_ms": ({"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
+                           "max": float(lat.max())} if len(lat) else None),
+           "check_ms": {"p50": float(np.percentile(checks, 50)),
+                        "p99": float(np.percentile(checks, 99)), "max": float(max(checks))}}
+    pr.close()
+    rclpy.shutdown()
+    return res
+
+
+if __name__ == "__main__":                                       # pragma: no cover
+    import argparse
+    ap = argparse.ArgumentParser()
+    ap.add_argument("what", choices=["latency"])
+    ap.add_argument("--rate", type=float, default=100.0)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    a = ap.parse_args()
+    print(json.dumps(measure_latency(a.rate, a.seconds), indent=1))
