@@ -153,6 +153,18 @@ def envelope_key(wing: Wing, aero: str, grid: Grid) -> tuple[str, dict]:
 
 
 # --------------------------------------------------------------------------- envelope
+def _lerp(a: float, b: float, t: float) -> float:
+    """(1-t)·a + t·b, with inf (none below u_max) kept where it is an end point."""
+    a, b = float(a), float(b)
+    if t <= 0.0:
+        return a
+    if t >= 1.0:
+        return b
+    if math.isinf(a) or math.isinf(b):
+        return math.inf
+    return (1 - t) * a + t * b
+
+
 @dataclass(frozen=True)
 class Critical:
     """The first instability at one fold angle: ``speed`` m/s (inf = none up to
@@ -260,9 +272,9 @@ class Envelope:
         i, t = self._psi_cell(psi)
         j = min(i + 1, len(self.psi) - 1)
         near = i if t < 0.5 else j
-        lin = float((1 - t) * self.critical_speed[i] + t * self.critical_speed[j])
-        uf = float((1 - t) * self._uf[i] + t * self._uf[j])
-        ud = float((1 - t) * self._ud[i] + t * self._ud[j])
+        lin = _lerp(self.critical_speed[i], self.critical_speed[j], t)
+        uf = _lerp(self._uf[i], self._uf[j], t)
+        ud = _lerp(self._ud[i], self._ud[j], t)
         zc = (1 - t) * self.zeta[i] + t * self.zeta[j]              # (S, M)
         fc = (1 - t) * self.freq[i] + t * self.freq[j]
         cross, cmode, cfreq = math.inf, -1, float("nan")

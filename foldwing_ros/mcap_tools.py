@@ -9,7 +9,8 @@ in the file.  Command lines (also wired as ``foldwing mcap recover FILE`` and
     python -m foldwing_ros.mcap_tools info    SESSION.mcap
 
 **recover** reads the file linearly and keeps every complete record up to the
-first damaged or missing byte (a session killed with ``kill -9`` loses only
+first damaged or missing byte (or rebuilds the summary of a file that was ended
+without one after a write error) (a session killed with ``kill -9`` loses only
 the chunk being filled, at most ``recording.flush_period``), then writes a
 finished file (data end, summary with chunk indexes and statistics, footer):
 in place by default (the original is kept as ``FILE.orig``), or to ``-o``.
@@ -47,19 +48,28 @@ MAGIC = b"\x89MCAP0\r\n"
 
 
 # --------------------------------------------------------------------------- reading
-def is_complete(path: str) -> bool:
-    """True if the file ends with a footer and the magic (a finished MCAP)."""
+def _summary_start(path: str) -> Optional[int]:
+    """The footer's summary offset (0: no summary), or None without a footer."""
+    import struct
     try:
         with open(path, "rb") as f:
             f.seek(0, os.SEEK_END)
             n = f.tell()
             if n < 2 * len(MAGIC) + 29:
-                return False
+                return None
             f.seek(n - len(MAGIC) - 29)
             tail = f.read()
     except OSError:
-        return False
-    return tail.endswith(MAGIC) and tail[0] == 0x02
+        return None
+    if not (tail.endswith(MAGIC) and tail[0] == 0x02):
+        return None
+    return struct.unpack("<Q", tail[9:17])[0]
+
+
+def is_complete(path: str) -> bool:
+    """True if the file ends with a footer and the magic (a finished, valid MCAP;
+    a recording stopped by a write error ends so, without a summary)."""
+    return _summary_start(path) is not None
 
 
 def _records(f, size: int):
@@ -114,11 +124,13 @@ def recover(path: str, output: Optional[str] = None, force: bool = False,
     from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
     from mcap.writer import CompressionType, Writer
 
-    complete = is_complete(path)
+    complete = bool(_summary_start(path))          # finished, with summary and indexes
     size = os.path.getsize(path)
     res = RecoverResult(path, output or path, complete)
     if complete and not force:
         res.messages = sum(1 for _ in read_session(path))
+        if output is not None and os.path.abspath(output) != os.path.abspath(path):
+            shutil.copy2(path, output)
         return res
     out_dir = os.path.dirname(os.path.abspath(output or path))
     fd, tmp = tempfile.mkstemp(dir=out_dir, suffix=".mcap.tmp")

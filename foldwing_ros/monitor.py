@@ -56,6 +56,7 @@ from .envelope import (Envelope, EnvelopeBuild, ExactFlutter, ExactState, Grid,
                        default_cache_dir, envelope_key, load_cached, load_wing, save_cached,
                        wing_key)
 from .logic import ERROR, OK, WARN, MonitorLogic, Settings, Status, snapshot
+from .msgdefs import cdr_size
 from .recorder import Recorder, qos_yaml, session_filename
 from .worker import ExactWorker
 
@@ -125,6 +126,11 @@ PARAMETERS = {
     "topics.joint_states": ("joint_states", "optional sensor_msgs/JointState input ('' = off)",
                             None, True),
 }
+
+
+def _cdr(msg) -> bytes:
+    """CDR bytes of ``msg``, cut to its exact length (rclpy may append padding)."""
+    return serialize_message(msg)[:cdr_size(msg)]
 
 
 def _guarded(fn):
@@ -410,13 +416,13 @@ class FlutterMonitor(Node):
     def _record(self, topic: str, type_name: str, msg, t: int) -> None:
         rec = self.recorder
         if rec is not None and rec.active:
-            rec.write(topic, type_name, serialize_message(msg), t)
+            rec.write(topic, type_name, _cdr(msg), t)
 
     def _publish(self, pub, msg, t: int) -> None:
         pub.publish(msg)
         rec = self.recorder
         if rec is not None and rec.active:
-            rec.write(pub.topic_name, T.TYPE_OF[type(msg)], serialize_message(msg), t)
+            rec.write(pub.topic_name, T.TYPE_OF[type(msg)], _cdr(msg), t)
 
     def _metadata(self) -> dict:
         p = self._p

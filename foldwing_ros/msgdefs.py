@@ -117,3 +117,59 @@ def schema_text(type_name: str) -> str:
     for dep in dependencies(type_name):
         parts.append(f"{_SEP}\nMSG: {dep}\n" + msg_text(dep).rstrip("\n") + "\n")
     return "".join(parts)
+
+
+# --------------------------------------------------------------------------- exact CDR size
+_PRIM_SIZE = {"boolean": 1, "octet": 1, "uint8": 1, "int8": 1, "char": 1, "byte": 1,
+              "int16": 2, "uint16": 2, "int32": 4, "uint32": 4, "float": 4,
+              "int64": 8, "uint64": 8, "double": 8}
+
+
+def _align(pos: int, n: int) -> int:
+    return (pos + n - 1) // n * n
+
+
+def _size_of(value, typ: str, pos: int) -> int:
+    """Position after ``value`` of rosidl type ``typ`` serialized at ``pos`` (CDR,
+    alignment relative to the end of the 4-byte encapsulation header)."""
+    if typ in _PRIM_SIZE:
+        n = _PRIM_SIZE[typ]
+        return _align(pos, n) + n
+    if typ.startswith("string") or typ.startswith("wstring"):
+        pos = _align(pos, 4) + 4
+        if typ.startswith("wstring"):
+            return pos + 4 * len(value)                  # pragma: no cover - unused here
+        return pos + len(value.encode("utf-8")) + 1
+    if typ.startswith("sequence<"):
+        inner = typ[len("sequence<"):-1].split(",")[0].strip()
+        pos = _align(pos, 4) + 4
+        return _size_seq(value, inner, pos)
+    m = re.match(r"^(.*)\[(\d+)\]$", typ)
+    if m:
+        return _size_seq(value, m.group(1), pos)
+    return _size_msg(value, pos)
+
+
+def _size_seq(values, inner: str, pos: int) -> int:
+    if inner in _PRIM_SIZE:
+        n = _PRIM_SIZE[inner]
+        return (_align(pos, n) + n * len(values)) if len(values) else pos
+    for v in values:
+        pos = _size_of(v, inner, pos)
+    return pos
+
+
+def _size_msg(msg, pos: int) -> int:
+    for name, typ in msg.get_fields_and_field_types().items():
+        pos = _size_of(getattr(msg, name), typ, pos)
+    return pos
+
+
+def cdr_size(msg) -> int:
+    """The exact CDR length of an rclpy message, encapsulation header included.
+
+    ``rclpy.serialization.serialize_message`` may return a buffer longer than the
+    message (Fast DDS's estimated size, with trailing garbage); strict readers
+    (rosbags) reject that, so the recorder cuts it to this length.
+    """
+    return 4 + _size_msg(msg, 0)

@@ -169,6 +169,25 @@ class Probe:
     def publish_joints(self, names, positions) -> None:
         self.pub_js.publish(self.JointState(name=list(names), position=[float(p) for p in positions]))
 
+    def feed(self, fold: Optional[float], speed: Optional[float] = None,
+             command: Optional[float] = None, rate: float = 50.0) -> None:
+        """Keep publishing this state at ``rate`` Hz from a background thread until
+        the next ``feed`` (``feed(None)`` stops)."""
+        with self._lock:
+            self._feed_state = None if fold is None else (fold, speed, command)
+        if fold is None:
+            return
+        if getattr(self, "_feed_thread", None) is None or not self._feed_thread.is_alive():
+            def run():
+                while not self._stop:
+                    with self._lock:
+                        st = self._feed_state
+                    if st is not None:
+                        self.publish(*st)
+                    time.sleep(1.0 / rate)
+            self._feed_thread = threading.Thread(target=run, daemon=True)
+            self._feed_thread.start()
+
     def hold(self, fold: float, speed: float, seconds: float, rate: float = 50.0,
              command: Optional[float] = None) -> None:
         """Publish a constant state for ``seconds`` at ``rate`` Hz."""
@@ -190,7 +209,8 @@ class Probe:
     def clear(self) -> None:
         with self._lock:
             keep = {k: v[-1:] for k, v in self.history.items()
-                    if k in ("envelope", "config", "flutter_warning", "predicted/flutter_warning")}
+                    if k in ("envelope", "config", "flutter_warning", "predicted/flutter_warning",
+                             "exact/state")}
             self.history = keep
 
     def wait_for(self, pred: Callable[[], bool], timeout: float = 10.0, period: float = 0.05,
@@ -227,17 +247,23 @@ class Probe:
 
     # ---- services
     def _call(self, client, request, timeout: float):
+        """Call and wait; re-sends after 2 s without an answer (a just-started server
+        may not have matched our response reader yet, or a killed one may still be
+        in the graph).  All the monitor's services are idempotent."""
+        t_end = time.monotonic() + timeout
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {client.srv_name} not available")
-        fut = client.call_async(request)
-        t_end = time.monotonic() + timeout
-        while not fut.done() and time.monotonic() < t_end:
-            time.sleep(0.001)
-        if not fut.done():
-            raise TimeoutError(f"no answer from {client.srv_name} in {timeout} s")
-        return fut.result()
+        while time.monotonic() < t_end:
+            fut = client.call_async(request)
+            t_try = min(t_end, time.monotonic() + 2.0)
+            while not fut.done() and time.monotonic() < t_try:
+                time.sleep(0.001)
+            if fut.done():
+                return fut.result()
+            client.remove_pending_request(fut)
+        raise TimeoutError(f"no answer from {client.srv_name} in {timeout} s")
 
-    def check(self, timeout: float = 5.0) -> tuple[bool, dict]:
+    def check(self, timeout: float = 10.0) -> tuple[bool, dict]:
         r = self._call(self.cli_check, self._Trigger.Request(), timeout)
         return r.success, json.loads(r.message)
 
@@ -260,6 +286,8 @@ class Probe:
     def close(self) -> None:
         self._stop = True
         self._thread.join(2.0)
+        if getattr(self, "_feed_thread", None) is not None:
+            self._feed_thread.join(2.0)
         self.executor.remove_node(self.node)
         self.node.destroy_node()
 

@@ -1,0 +1,283 @@
+"""foldwing_ros without ROS: the envelope against the core, the monitor logic
+(fail-safe rules, hysteresis, invalid-input counting), schemas, the recorder
+and recover on cut files."""
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mcap")
+
+from foldwing_core import eigenvalues, flutter, loci, presets  # noqa: E402
+from foldwing_ros import envelope as E  # noqa: E402
+from foldwing_ros.logic import (ERROR, OK, STALE, WARN, MonitorLogic, Settings,  # noqa: E402
+                                classify_airspeed, classify_fold_angle, restore, snapshot)
+
+GRID = E.Grid(15.0, 50.0, 0.5, 4)
+S = 1_000_000_000
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    cache = str(tmp_path_factory.getbasetemp() / "envelope_cache")
+    return E.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=cache)
+
+
+def test_envelope_nodes_are_the_core(env):
+    """At grid nodes the envelope is the core: flutter() speeds and tracked loci."""
+    for i in (0, 2, 4):
+        psi = float(env.psi[i])
+        r = flutter(presets.duke(psi), "unsteady", u_max=50.0, n_modes=4, du=0.5)
+        assert env.flutter_speed[i] == pytest.approx(r.flutter_speed, rel=1e-12)
+        assert env.flutter_at(psi).flutter_speed == pytest.approx(r.flutter_speed, rel=1e-12)
+        lc = loci(presets.duke(psi), "unsteady", env.speeds, 4)
+        zeta, freq, eta = env.modes_at(psi, 20.0)
+        k = int(np.searchsorted(env.speeds, 20.0))
+        np.testing.assert_allclose(eta, lc.eta[k], rtol=1e-12)
+        np.testing.assert_allclose(zeta, lc.damping_ratio[k], rtol=1e-10, atol=1e-15)
+
+
+def test_envelope_between_nodes_within_bound(env):
+    """Off-grid: interpolated ζ and U_crit within the bounds measured for this
+    (coarse, 15°) grid; the exact refinement equals the core's global search."""
+    psi, U = math.radians(37.0), 17.3
+    wing = presets.duke(psi)
+    ex = E.exact_state(env, psi, U)
+    assert ex.converged
+    ref = eigenvalues(wing, "unsteady", U, n=4)
+    for e in ex.eta:
+        assert np.min(np.abs(ref - e)) <= 1e-8 * abs(e)
+    zeta, _, _ = env.modes_at(psi, U)
+    assert abs(zeta.min() - ex.zeta.min()) < 0.015
+    crit = env.flutter_at(psi)
+    exf = E.exact_flutter(env, psi)
+    assert crit.speed <= exf.critical_speed + 0.5
+
+
+def test_cache_key_and_roundtrip(env, tmp_path):
+    key, doc = E.envelope_key(presets.duke(), "unsteady", GRID)
+    assert key == env.key and doc["core_version"] and doc["core_source"]
+    assert E.envelope_key(presets.duke(), "steady", GRID)[0] != key
+    assert E.envelope_key(presets.duke(k=10.0), "unsteady", GRID)[0] != key
+    assert E.envelope_key(presets.duke(), "unsteady", E.Grid(10.0, 50.0, 0.5, 4))[0] != key
+    E.save_cached(str(tmp_path), env)
+    back = E.load_cached(str(tmp_path), key)
+    np.testing.assert_array_equal(back.eta, env.eta)
+    assert E.load_cached(str(tmp_path), "0" * 64) is None
+    # a damaged cache file is ignored, not fatal
+    path = [p for p in os.listdir(tmp_path) if p.endswith(".npz")][0]
+    (tmp_path / path).write_bytes(b"garbage")
+    assert E.load_cached(str(tmp_path), key) is None
+
+
+def test_load_wing():
+    assert E.load_wing("duke") == presets.duke()
+    with pytest.raises(ValueError, match="preset"):
+        E.load_wing("nope")
+    with pytest.raises(ValueError):
+        E.load_wing("/nonexistent/wing.yaml")
+
+
+def test_classification():
+    assert classify_fold_angle(0.3) is None
+    assert classify_fold_angle(float("nan")) == "nan"
+    assert classify_fold_angle(float("inf")) == "inf"
+    assert classify_fold_angle(-0.01) == "out_of_range"
+    assert classify_fold_angle(math.pi / 2 + 1e-6) == "out_of_range"
+    assert classify_airspeed(-1.0) == "negative"
+    assert classify_airspeed(float("-inf")) == "inf"
+    assert classify_airspeed(0.0) is None
+
+
+def _logic(env, **kw):
+    lg = MonitorLogic(Settings(**kw))
+    lg.set_envelope(env)
+    return lg
+
+
+def test_fail_safe_rules(env):
+    lg = _logic(env)
+    st = lg.evaluate(1 * S)
+    assert st.level == STALE and st.warning and not st.safe
+    lg.on_fold_angle(math.radians(30), 1 * S)
+    lg.on_airspeed(10.0, 1 * S)
+    st = lg.evaluate(1 * S)
+    assert st.level == OK and st.safe and not st.warning
+    assert st.speed_margin == pytest.approx(1 - 10.0 / st.critical_speed)
+    # invalid input: never used, counted, fail safe until good input returns
+    lg.on_fold_angle(math.radians(30), 2 * S)
+    assert not lg.on_airspeed(float("nan"), 2 * S)
+    st = lg.evaluate(2 * S)
+    assert st.level == ERROR and "airspeed invalid" in st.reason and st.airspeed == 10.0
+    assert lg.counts()["airspeed.invalid.nan"] == 1
+    lg.on_airspeed(11.0, int(2.1 * S))
+    assert lg.evaluate(int(2.1 * S)).level == OK
+    assert lg.evaluate(int(2.1 * S)).airspeed == 11.0
+    # stale
+    st = lg.evaluate(int(2.7 * S))
+    assert st.level == STALE and "stale" in st.reason
+    lg.on_fold_angle(math.radians(30), 3 * S)
+    lg.on_airspeed(11.0, 3 * S)
+    assert lg.evaluate(3 * S).level == OK
+    # outside the envelope
+    lg.on_fold_angle(math.radians(30), 4 * S)
+    lg.on_airspeed(55.0, 4 * S)
+    st = lg.evaluate(4 * S)
+    assert st.level == ERROR and "outside the envelope" in st.reason
+    # JointState without the fold joint
+    assert not lg.on_joint_state(["a", "b"], [0.1, 0.2], 5 * S)
+    assert lg.counts()["joint_states.invalid.missing_joint"] == 1
+    assert lg.on_joint_state(["a", "fold"], [0.1, 0.2], 5 * S)
+    assert lg.fold.value == 0.2
+    # envelope failure is ERROR, not STALE
+    lg2 = MonitorLogic()
+    lg2.envelope_state = "error: boom"
+    lg2.on_fold_angle(0.1, S)
+    lg2.on_airspeed(1.0, S)
+    assert lg2.evaluate(S).level == ERROR
+
+
+def test_warning_hysteresis(env):
+    lg = _logic(env, warn_speed_margin=0.15, critical_speed_margin=0.05, hysteresis=0.02)
+    psi = math.radians(30)
+    uc = env.flutter_at(psi).speed
+    t = S
+
+    def at(margin):
+        nonlocal t
+        t += S // 10
+        lg.on_fold_angle(psi, t)
+        lg.on_airspeed((1 - margin) * uc, t)
+        return lg.evaluate(t)
+    assert not at(0.20).warning
+    assert at(0.14).warning and at(0.14).level == WARN
+    assert at(0.16).warning          # inside the band: still on
+    assert not at(0.175).warning     # above 0.15 + 0.02
+    assert at(0.04).level == ERROR
+    # commit=False (~/check) does not move the latch
+    lg.on_airspeed(0.5 * uc, t + 1)
+    assert not lg.evaluate(t + 1, commit=False).warning
+    assert lg._latch.on
+
+
+def test_prediction(env):
+    lg = _logic(env)
+    lg.on_fold_angle(0.0, S)
+    lg.on_airspeed(19.5, S)
+    lg.on_command(math.radians(60), S)
+    st = lg.evaluate(S)
+    assert st.level == OK
+    assert st.prediction.warning and st.prediction.speed_margin < 0.15
+    lg.on_command(0.0, 2 * S)
+    lg.on_fold_angle(0.0, 2 * S)
+    lg.on_airspeed(19.5, 2 * S)
+    assert not lg.evaluate(2 * S).prediction.warning
+
+
+def test_exact_result_makes_it_stricter(env):
+    lg = _logic(env)
+    psi, U = math.radians(37.0), 17.3
+    lg.on_fold_angle(psi, S)
+    lg.on_airspeed(U, S)
+    ex = E.exact_state(env, psi, U)
+    lg.on_exact(ex, S)
+    st = lg.evaluate(S)
+    assert st.exact_used and st.exact_damping_margin == pytest.approx(ex.zeta.min())
+    bad = E.ExactState(psi, U, ex.eta, False, "newton", 0.0)
+    lg.on_exact(bad, 2 * S)
+    lg.on_fold_angle(psi, 2 * S)
+    lg.on_airspeed(U, 2 * S)
+    st = lg.evaluate(2 * S)
+    assert st.level == ERROR and "did not converge" in st.reason
+
+
+def test_snapshot_restore(env):
+    a = _logic(env)
+    a.on_fold_angle(0.5, S)
+    a.on_airspeed(21.0, S)
+    a.on_airspeed(float("nan"), 2 * S)
+    a.on_exact(E.exact_state(env, 0.5, 21.0), 2 * S)
+    a.evaluate(2 * S)
+    snap = json.loads(json.dumps(snapshot(a)))
+    b = _logic(env)
+    restore(b, snap)
+    sa, sb = a.evaluate(3 * S), b.evaluate(3 * S)
+    assert (sa.level, sa.reason, sa.warning) == (sb.level, sb.reason, sb.warning)
+    assert sa.damping_margin == sb.damping_margin and a.counts() == b.counts()
+
+
+def test_schema_texts():
+    from foldwing_ros.msgdefs import dependencies, schema_text
+    assert dependencies("diagnostic_msgs/msg/DiagnosticArray") == [
+        "std_msgs/msg/Header", "builtin_interfaces/msg/Time",
+        "diagnostic_msgs/msg/DiagnosticStatus", "diagnostic_msgs/msg/KeyValue"]
+    txt = schema_text("std_msgs/msg/Float64MultiArray")
+    assert "MSG: std_msgs/msg/MultiArrayLayout" in txt and "=" * 80 in txt
+
+
+def _ros2_messages(path):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(path, "rb") as f:
+        return [m for *_, m in make_reader(f, decoder_factories=[DecoderFactory()])
+                .iter_decoded_messages()]
+
+
+def _write_session(path, n, flush_period=0.05):
+    import time
+    from foldwing_ros.recorder import Recorder
+    rec = Recorder(str(path), {"foldwing": {"wing": "duke"}}, flush_period=flush_period)
+    data = bytes([0, 1, 0, 0]) + np.float64(1.5).tobytes()
+    for i in range(n):
+        rec.write("/airspeed", "std_msgs/msg/Float64", data, 1_000 + i)
+        if i % 100 == 0:
+            time.sleep(0.06)
+    return rec
+
+
+def test_recorder_and_recover(tmp_path):
+    from foldwing_ros.mcap_tools import is_complete, read_session, recover
+    p = tmp_path / "s.mcap"
+    rec = _write_session(p, 500)
+    rec.close()
+    assert is_complete(str(p)) and rec.stats.written == 500
+    msgs = _ros2_messages(str(p))
+    assert len(msgs) == 500 and msgs[0].data == 1.5
+    # cut it anywhere after the header: recover keeps every complete chunk
+    raw = p.read_bytes()
+    for cut in (len(raw) // 3, len(raw) // 2, len(raw) - 40):
+        q = tmp_path / f"cut{cut}.mcap"
+        q.write_bytes(raw[:cut])
+        assert not is_complete(str(q))
+        r = recover(str(q))
+        assert is_complete(str(q)) and os.path.exists(str(q) + ".orig")
+        got = [m.msg.data for m in read_session(str(q))]
+        assert len(got) == r.messages and 0 < r.messages <= 500
+        assert len(_ros2_messages(str(q))) == r.messages
+
+
+def test_recorder_write_error_ends_file_cleanly(tmp_path):
+    """A write error (here: file-size limit) stops the recording, and the file is
+    cut back to its last complete record with a valid end."""
+    import resource
+    import signal
+    from foldwing_ros.mcap_tools import read_session
+    old = resource.getrlimit(resource.RLIMIT_FSIZE)
+    old_sig = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    p = tmp_path / "full.mcap"
+    try:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, old[1]))
+        rec = _write_session(p, 4000)
+        import time
+        time.sleep(0.3)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, old)
+        signal.signal(signal.SIGXFSZ, old_sig)
+    assert rec.error and "File too large" in rec.error
+    assert not rec.write("/airspeed", "std_msgs/msg/Float64", b"x", 1)
+    rec.close()
+    n = len(list(read_session(str(p))))
+    assert 0 < n < 4000
+    assert len(_ros2_messages(str(p))) == n     # readable as is

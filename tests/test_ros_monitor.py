@@ -1,0 +1,283 @@
+"""The monitor node with real rclpy on Fast DDS: margins against the core, services,
+parameters, fail-safe behaviour under bad, stale and flooding input."""
+import json
+import math
+import os
+import random
+import tempfile
+import time
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 200)))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="foldwing_roslog_"))
+
+rclpy = pytest.importorskip("rclpy")
+
+from foldwing_core import eigenvalues, flutter, presets  # noqa: E402
+from foldwing_ros import envelope as E  # noqa: E402
+from foldwing_ros.testing import TEST_GRID_PARAMS, Probe  # noqa: E402
+
+GRID = E.Grid(TEST_GRID_PARAMS["envelope.fold_step_deg"], TEST_GRID_PARAMS["envelope.u_max"],
+              TEST_GRID_PARAMS["envelope.speed_step"], TEST_GRID_PARAMS["n_modes"])
+CHECK_KEYS = {"safe", "level", "reason", "warning", "fold_angle_rad", "airspeed_mps",
+              "flutter_speed_mps", "flutter_frequency_hz", "divergence_speed_mps",
+              "critical_speed_mps", "critical_kind", "critical_mode", "speed_margin",
+              "damping_margin", "damping_mode", "exact_damping_margin",
+              "exact_critical_speed_mps", "exact_age_s", "envelope", "predicted"}
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    d = str(tmp_path_factory.getbasetemp() / "envelope_cache")
+    E.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=d)
+    return d
+
+
+@pytest.fixture(scope="module")
+def node(cache_dir, tmp_path_factory):
+    from rclpy.parameter import Parameter
+    from foldwing_ros.monitor import FlutterMonitor, MonitorRunner
+    rclpy.init()
+    rec_dir = str(tmp_path_factory.mktemp("sessions"))
+    params = dict(TEST_GRID_PARAMS)
+    params.update({"envelope.cache_dir": cache_dir, "stale_timeout": 0.4, "publish_rate": 20.0,
+                   "recording.directory": rec_dir})
+    mon = FlutterMonitor(parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    runner = MonitorRunner(mon).start()
+    yield mon
+    runner.stop()
+    rclpy.shutdown()
+
+
+@pytest.fixture(scope="module")
+def probe(node):
+    p = Probe(name="probe_reliable", reliable=True)
+    assert p.wait_for(lambda: p.latest("envelope") is not None, 30), "no envelope"
+    yield p
+    p.close()
+
+
+def settle(probe, fold, speed, seconds=0.6, command=None):
+    """Feed this state continuously (background thread) and let the node catch up."""
+    probe.feed(fold, speed, command)
+    time.sleep(0.1)
+    probe.clear()
+    time.sleep(seconds)
+
+
+def test_envelope_topic_is_the_core(probe):
+    msg = probe.latest("envelope")
+    labels = [d.label for d in msg.layout.dim]
+    assert labels[0] == "fold_angle" and labels[1].split(",")[1] == "flutter_speed_mps"
+    tab = np.array(msg.data).reshape(msg.layout.dim[0].size, msg.layout.dim[1].size)
+    assert tab.shape == (7, 5)
+    r = flutter(presets.duke(math.radians(30)), "unsteady", u_max=50.0, n_modes=4, du=0.5)
+    assert tab[2, 0] == pytest.approx(math.radians(30))
+    assert tab[2, 1] == pytest.approx(r.flutter_speed, rel=1e-9)
+    assert tab[2, 2] == pytest.approx(r.frequency, rel=1e-9)
+
+
+def test_margins_against_the_core(probe):
+    """Published margins at a grid node equal the core; off the grid they are within
+    the bound of this coarse test grid, and the exact refinement equals the core."""
+    psi, U = math.radians(30), 15.0
+    settle(probe, psi, U)
+    assert probe.wait_for(lambda: len(probe.since("damping_margin", 0)) > 5, 5)
+    ref = eigenvalues(presets.duke(psi), "unsteady", U, n=4)
+    zeta_ref = float((-ref.real / np.abs(ref)).min())
+    assert probe.latest("damping_margin").data == pytest.approx(zeta_ref, rel=1e-8)
+    r = flutter(presets.duke(psi), "unsteady", u_max=50.0, n_modes=4, du=0.5)
+    assert probe.latest("flutter_speed").data == pytest.approx(r.flutter_speed, rel=1e-9)
+    m = probe.latest("speed_margin").data
+    assert 1 - U / r.flutter_speed - 0.01 <= m <= 1 - U / r.flutter_speed + 1e-9
+    assert probe.latest("flutter_warning").data is False
+    modes = probe.latest("modes")
+    assert [d.label for d in modes.layout.dim] == ["mode", "frequency_hz,damping_ratio"]
+    z = np.array(modes.data).reshape(4, 2)[:, 1]
+    np.testing.assert_allclose(np.sort(z), np.sort(-ref.real / np.abs(ref)), rtol=1e-6)
+    # off the grid
+    psi, U = math.radians(37), 17.3
+    ref = eigenvalues(presets.duke(psi), "unsteady", U, n=4)
+    zeta_ref = float((-ref.real / np.abs(ref)).min())
+    settle(probe, psi, U, seconds=1.0)
+    assert abs(probe.latest("damping_margin").data - zeta_ref) < 0.015
+    ok, chk = probe.check()
+    assert probe.wait_for(lambda: probe.check()[1]["exact_damping_margin"] is not None, 10,
+                          keep_publishing=(psi, U))
+    ok, chk = probe.check()
+    assert chk["exact_damping_margin"] == pytest.approx(zeta_ref, rel=1e-7)
+    ex = probe.latest("exact/state")
+    labels = ex.layout.dim[0].label.split(",")
+    d = dict(zip(labels, ex.data))
+    assert d["psi_rad"] == pytest.approx(psi) and d["converged"] == 1.0
+
+
+def test_check_json(probe):
+    settle(probe, math.radians(30), 12.0)
+    ok, chk = probe.check()
+    assert set(chk) == CHECK_KEYS
+    assert ok and chk["safe"] and chk["level"] == "OK" and chk["reason"] == "ok"
+    assert chk["fold_angle_rad"] == pytest.approx(math.radians(30))
+    assert chk["airspeed_mps"] == 12.0 and chk["critical_kind"] == "flutter"
+    # close to flutter: unsafe, ERROR, warning latched
+    settle(probe, math.radians(30), 24.0)
+    ok, chk = probe.check()
+    assert not ok and chk["level"] == "ERROR" and chk["warning"]
+    assert "critical_speed_margin" in chk["reason"]
+    assert probe.latest("flutter_warning").data is True
+    lvl, msg, kv = probe.flutter_diag()
+    assert lvl == 2 and kv["level"] == "ERROR" and float(kv["airspeed_mps"]) == 24.0
+    for key in ("fold_angle_rad", "flutter_speed_mps", "speed_margin", "damping_margin",
+                "critical_mode", "fold_angle.received", "airspeed.invalid", "airspeed.dropped"):
+        assert key in kv
+    # back to safe: the warning clears
+    settle(probe, math.radians(30), 10.0)
+    assert probe.wait_for(lambda: probe.latest("flutter_warning").data is False, 3,
+                          keep_publishing=(math.radians(30), 10.0))
+    assert probe.check()[0]
+
+
+def test_invalid_inputs_are_counted_and_fail_safe(probe):
+    settle(probe, math.radians(30), 10.0)
+    base = probe.flutter_diag()[2]
+    cases = [(float("nan"), None, "fold_angle.invalid.nan"),
+             (None, float("inf"), "airspeed.invalid.inf"),
+             (None, -3.0, "airspeed.invalid.negative"),
+             (2.0, None, "fold_angle.invalid.out_of_range")]
+    for fold, speed, key in cases:
+        probe.feed(None)
+        time.sleep(0.05)
+        probe.publish(math.radians(30) if fold is None else fold,
+                      10.0 if speed is None else speed)
+        time.sleep(0.15)
+        ok, chk = probe.check()
+        assert not ok and chk["level"] == "ERROR" and "invalid" in chk["reason"]
+        assert chk["warning"]
+        assert probe.wait_for(lambda: int(probe.flutter_diag()[2].get(key, 0))
+                              > int(base.get(key, 0)), 3)
+        settle(probe, math.radians(30), 10.0, seconds=0.3)
+        assert probe.check()[0], "recovers by itself with good input"
+    # a JointState without the fold joint
+    probe.feed(None)
+    probe.publish_joints(["shoulder"], [0.3])
+    assert probe.wait_for(lambda: int(probe.flutter_diag()[2].get(
+        "joint_states.invalid.missing_joint", 0)) >= 1, 3)
+    # with it: used as the fold angle
+    for _ in range(10):
+        probe.publish_joints(["shoulder", "fold"], [0.3, math.radians(45)])
+        probe.publish(None, 10.0)
+        time.sleep(0.02)
+    assert probe.check()[1]["fold_angle_rad"] == pytest.approx(math.radians(45))
+    settle(probe, math.radians(30), 10.0, seconds=0.3)
+
+
+def test_stale_then_recovery(probe):
+    settle(probe, math.radians(30), 10.0)
+    assert probe.check()[0]
+    probe.feed(None)
+    t0 = time.monotonic()
+    assert probe.wait_for(lambda: probe.flutter_diag()[0] == 3, 0.4 + 0.05 + 1.0)
+    assert time.monotonic() - t0 <= 0.4 + 0.05 + 1.0        # stale_timeout + one period
+    ok, chk = probe.check()
+    assert not ok and chk["level"] == "STALE" and "stale" in chk["reason"]
+    assert probe.latest("flutter_warning").data is True
+    settle(probe, math.radians(30), 10.0, seconds=0.3)
+    assert probe.check()[0]
+
+
+def test_prediction_topics(probe):
+    settle(probe, 0.0, 19.5, command=math.radians(60))
+    assert probe.latest("predicted/flutter_warning").data is True
+    assert probe.latest("predicted/speed_margin").data < 0.15
+    ok, chk = probe.check()
+    assert ok and chk["predicted"]["warning"]
+    settle(probe, 0.0, 19.5, command=0.0)
+    assert probe.wait_for(lambda: probe.latest("predicted/flutter_warning").data is False, 3,
+                          keep_publishing=(0.0, 19.5, 0.0))
+
+
+def test_best_effort_publisher_connects(node, probe):
+    probe.feed(None)
+    be = Probe(name="probe_best_effort", reliable=False)
+    try:
+        n0 = node.logic.airspeed.received
+        assert be.wait_for(lambda: node.logic.airspeed.received > n0 + 5, 10,
+                           keep_publishing=(math.radians(30), 11.5))
+        assert node.logic.airspeed.value == 11.5
+    finally:
+        be.close()
+
+
+def test_parameters_validated(node, probe):
+    bad = [({"warn_speed_margin": 0.01}, "warn_speed_margin"),      # below critical
+           ({"aero_model": "potential_flow"}, "aero_model"),
+           ({"wing": "no_such_wing"}, "wing"),
+           ({"stale_timeout": -1.0}, None),                          # out of descriptor range
+           ({"n_modes": 99}, None)]
+    for params, word in bad:
+        (ok, reason), = probe.set_parameters(params)
+        assert not ok and reason, params
+        if word:
+            assert word in reason
+        name = next(iter(params))
+        assert node.get_parameter(name).value != params[name]
+    (ok, reason), = probe.set_parameters({"warn_speed_margin": 0.2})
+    assert ok
+    assert node.logic.settings.warn_speed_margin == 0.2
+    assert json.loads(probe.latest("config").data)["settings"]["warn_speed_margin"] == 0.2
+    (ok, _), = probe.set_parameters({"warn_speed_margin": 0.15})
+    assert ok
+
+
+def test_reload_keeps_serving(node, probe):
+    ok, msg = probe.reload()
+    assert ok and "envelope" in msg
+    settle(probe, math.radians(30), 10.0, seconds=0.2)
+    ok, chk = probe.check()           # answers while (re)loading; serves the old envelope
+    assert chk["damping_margin"] is not None
+    assert probe.wait_for(lambda: node.logic.envelope_state == "ready", 30)
+
+
+def test_check_fast_during_flood(node, probe):
+    """A burst far above what the node can take: ~/check still answers, drops are counted."""
+    from std_msgs.msg import Float64
+    probe.feed(None)
+    d0 = node.dropped.get("airspeed", 0)
+    stop = time.monotonic() + 2.0
+    times = []
+    k = 0
+    while time.monotonic() < stop:
+        for _ in range(50):
+            probe.pub_air.publish(Float64(data=10.0 + (k % 7) * 0.1))
+            k += 1
+        if k % 500 == 0:
+            t = time.monotonic()
+            probe.check()
+            times.append(time.monotonic() - t)
+    assert times and max(times) < 1.0
+    assert node.dropped.get("airspeed", 0) > d0
+    settle(probe, math.radians(30), 10.0, seconds=0.3)
+    assert probe.check()[0]
+
+
+def test_set_recording_and_replay(node, probe):
+    from foldwing_ros.mcap_tools import is_complete, replay
+    ok, path = probe.set_recording(True)
+    assert ok and path.endswith(".mcap") and os.path.exists(path)
+    assert node.get_parameter("recording.enabled").value is True
+    settle(probe, math.radians(30), 12.0, seconds=1.0, command=math.radians(45))
+    settle(probe, math.radians(45), 21.0, seconds=1.0)
+    probe.feed(None)
+    probe.publish(float("nan"), 10.0)
+    time.sleep(0.3)
+    ok, msg = probe.set_recording(False)
+    assert ok and msg == path and is_complete(path)
+    assert probe.wait_for(lambda: probe.diag(": recording")[1] == "not recording", 3)
+    rep = replay(path, cache_dir=node.get_parameter("envelope.cache_dir").value,
+                 flutter_checks=2)
+    assert rep.ok, rep.text()
+    assert rep.inputs > 80 and rep.outputs_compared > 100 and rep.exact_checked > 0
+    assert "ERROR" in rep.levels and "OK" in rep.levels

@@ -1,0 +1,263 @@
+"""Session recording with real processes: the monitor against sim_controller, the file
+read by three independent readers, replay, kill -9 + recover, and recording failures
+that stop recording while monitoring continues."""
+import json
+import math
+import os
+import random
+import resource
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import pytest
+
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 200)))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="foldwing_roslog_"))
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("rosbags")
+
+from foldwing_core import presets  # noqa: E402
+from foldwing_ros import envelope as E  # noqa: E402
+from foldwing_ros.mcap_tools import is_complete, read_metadata, read_session, recover  # noqa: E402
+from foldwing_ros.testing import (TEST_GRID_PARAMS, Probe, ros_environment,  # noqa: E402
+                                  start_monitor, stop_process)
+
+GRID = E.Grid(TEST_GRID_PARAMS["envelope.fold_step_deg"], TEST_GRID_PARAMS["envelope.u_max"],
+              TEST_GRID_PARAMS["envelope.speed_step"], TEST_GRID_PARAMS["n_modes"])
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    cache = str(tmp_path_factory.getbasetemp() / "envelope_cache")
+    E.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=cache)
+    base = tmp_path_factory.mktemp("rec")
+    env = ros_environment(str(base / "ros_log"))
+    env["XDG_CACHE_HOME"] = str(base / "xdg")
+    rclpy.init()
+    probe = Probe(name="probe_rec")
+    yield {"cache": cache, "base": base, "env": env, "probe": probe}
+    probe.close()
+    rclpy.shutdown()
+
+
+def _params(s, **extra):
+    p = dict(TEST_GRID_PARAMS)
+    p.update({"envelope.cache_dir": s["cache"], "publish_rate": 20.0})
+    p.update(extra)
+    return p
+
+
+def _sim(s, script="short", rate=100.0, **extra):
+    args = [sys.executable, "-m", "foldwing_ros.sim_controller", "--ros-args",
+            "-p", f"script:={script}", "-p", f"rate:={rate}", "-p", "print_period:=0.0"]
+    for k, v in extra.items():
+        args += ["-p", f"{k}:={v}"]
+    return subprocess.Popen(args, env=s["env"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+
+
+def _wait_ready(probe, proc, timeout=30.0):
+    ok = probe.wait_for(lambda: proc.poll() is None and probe.latest("envelope") is not None
+                        and probe.cli_check.service_is_ready(), timeout)
+    assert ok, "monitor did not come up"
+
+
+@pytest.fixture(scope="module")
+def session(setup):
+    """One recorded session: monitor + sim_controller (script 'short', ~6 s)."""
+    s = setup
+    d = s["base"] / "sessions"
+    d.mkdir()
+    mon = start_monitor(_params(s, **{"recording.enabled": True,
+                                      "recording.directory": str(d)}),
+                        s["env"], str(s["base"] / "monitor_session.log"))
+    try:
+        s["probe"].clear()
+        _wait_ready(s["probe"], mon)
+        sim = _sim(s, publish_joint_states="true", reliable="false")
+        assert sim.wait(60) == 0
+    finally:
+        rc = stop_process(mon, signal.SIGTERM)
+    assert rc == 0
+    files = sorted(d.glob("foldwing_*.mcap"))
+    assert len(files) == 1
+    return str(files[0])
+
+
+def test_session_file_layout(session):
+    from mcap.reader import make_reader
+    assert is_complete(session)
+    with open(session, "rb") as f:
+        r = make_reader(f)
+        header = r.get_header()
+        summary = r.get_summary()
+    assert header.profile == "ros2"
+    assert {sc.encoding for sc in summary.schemas.values()} == {"ros2msg"}
+    assert {ch.message_encoding for ch in summary.channels.values()} == {"cdr"}
+    topics = {ch.topic for ch in summary.channels.values()}
+    for t in ("/fold_angle", "/airspeed", "/fold_angle_command", "/joint_states",
+              "/foldwing_monitor/damping_margin", "/foldwing_monitor/flutter_speed",
+              "/foldwing_monitor/speed_margin", "/foldwing_monitor/flutter_warning",
+              "/foldwing_monitor/modes", "/foldwing_monitor/envelope",
+              "/foldwing_monitor/config", "/diagnostics"):
+        assert t in topics, t
+    latched = [ch for ch in summary.channels.values() if ch.topic.endswith("/flutter_warning")]
+    assert "durability: 1" in latched[0].metadata["offered_qos_profiles"]
+    md = read_metadata(session)["foldwing"]
+    assert md["wing"] == "duke" and md["aero_model"] == "unsteady"
+    assert md["package_version"] and json.loads(md["wing_fields"])["c"] == 0.08
+
+
+def test_three_readers_agree(session):
+    """mcap (python), mcap_ros2 decoding and rosbags (an independent reader) see the
+    same messages; log time is the receive time (inputs logged before their outputs)."""
+    from pathlib import Path
+    from rosbags.highlevel import AnyReader
+    ours = {}
+    for m in read_session(session):
+        ours[m.topic] = ours.get(m.topic, 0) + 1
+    theirs = {}
+    diag_levels = set()
+    with AnyReader([Path(session)]) as reader:
+        for conn, t, raw in reader.messages():
+            theirs[conn.topic] = theirs.get(conn.topic, 0) + 1
+            if conn.topic == "/diagnostics":
+                msg = reader.deserialize(raw, conn.msgtype)
+                diag_levels.add(int(msg.status[0].level))
+            elif conn.topic == "/joint_states" and theirs[conn.topic] == 1:
+                msg = reader.deserialize(raw, conn.msgtype)
+                assert list(msg.name) == ["fold"]
+    assert ours == theirs
+    assert ours["/airspeed"] > 300 and ours["/foldwing_monitor/damping_margin"] > 300
+    assert {0, 2} <= diag_levels                # OK and ERROR (the short script passes U_F)
+
+
+def test_replay_ok_and_detects_tampering(session, setup, tmp_path):
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+    env = dict(setup["env"])
+    cmd = [sys.executable, "-m", "foldwing_ros.mcap_tools", "replay", session,
+           "--cache-dir", setup["cache"], "--flutter-checks", "2"]
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "REPLAY OK" in r.stdout and " 0 mismatches" in r.stdout
+    # change one recorded margin: replay must fail and say where
+    bad = str(tmp_path / "tampered.mcap")
+    with open(session, "rb") as f, open(bad, "wb") as g:
+        reader = make_reader(f)
+        w = Writer(g)
+        w.start("ros2", "test")
+        summ = reader.get_summary()
+        sid = {k: w.register_schema(v.name, v.encoding, v.data) for k, v in summ.schemas.items()}
+        cid = {k: w.register_channel(v.topic, v.message_encoding, sid[v.schema_id], v.metadata)
+               for k, v in summ.channels.items()}
+        for name, data in read_metadata(session).items():
+            w.add_metadata(name, data)
+        changed = 0
+        import struct
+        for sch, ch, msg in reader.iter_messages(log_time_order=False):
+            data = msg.data
+            if ch.topic.endswith("/damping_margin") and changed == 0 and msg.sequence > 50:
+                data = data[:4] + struct.pack("<d", struct.unpack("<d", data[4:12])[0] + 1e-3)
+                changed = 1
+            w.add_message(cid[ch.id], msg.log_time, data, msg.publish_time, msg.sequence)
+        w.finish()
+    r = subprocess.run(cmd[:4] + [bad] + cmd[5:], env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "MISMATCH" in r.stdout and "damping_margin" in r.stdout and "REPLAY FAILED" in r.stdout
+
+
+def test_kill_9_loses_at_most_a_second(setup):
+    """kill -9 at random moments: every file is readable after recover and has every
+    message up to (at most) one second before the kill."""
+    s = setup
+    rng = random.Random(int(os.environ["ROS_DOMAIN_ID"]))
+    for trial in range(3):
+        d = s["base"] / f"kill{trial}"
+        d.mkdir()
+        mon = start_monitor(_params(s, **{"recording.enabled": True,
+                                          "recording.directory": str(d),
+                                          "recording.flush_period": 0.5}),
+                            s["env"], str(s["base"] / f"monitor_kill{trial}.log"))
+        try:
+            _wait_ready(s["probe"], mon)
+            sim = _sim(s, script="sweep", rate=100.0)
+            assert s["probe"].wait_for(lambda: s["probe"].check()[1]["airspeed_mps"] is not None,
+                                       20), "sim_controller did not reach the monitor"
+            time.sleep(rng.uniform(1.0, 3.0))
+            t_kill = time.time_ns()
+            mon.send_signal(signal.SIGKILL)
+            mon.wait(10)
+        finally:
+            if mon.poll() is None:
+                mon.kill()
+            sim.terminate()
+            sim.wait(10)
+        (f,) = list(d.glob("foldwing_*.mcap"))
+        assert not is_complete(str(f))
+        res = recover(str(f))
+        assert is_complete(str(f)) and res.messages > 0
+        last = max(m.log_time for m in read_session(str(f)))
+        assert t_kill - last <= 1_000_000_000, (trial, (t_kill - last) * 1e-9)
+        assert sum(1 for m in read_session(str(f)) if m.topic == "/airspeed") > 50
+
+
+def test_recording_failures_keep_monitoring(setup):
+    """A missing directory, then a file-size limit mid-session (as a full disk):
+    recording stops with an ERROR diagnostic, monitoring goes on, the file is valid."""
+    s = setup
+    probe = s["probe"]
+    missing = s["base"] / "does" / "not" / "exist"
+    good = s["base"] / "limited"
+    good.mkdir()
+    limit = 300_000
+
+    def limit_file_size():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    mon = start_monitor(_params(s, **{"recording.enabled": True,
+                                      "recording.directory": str(missing)}),
+                        s["env"], str(s["base"] / "monitor_limits.log"),
+                        preexec_fn=limit_file_size)
+    try:
+        probe.clear()
+        _wait_ready(probe, mon)
+        probe.feed(math.radians(30), 12.0)
+        assert probe.wait_for(lambda: (probe.diag(": recording") or (0,))[0] == 2, 10)
+        lvl, msg, kv = probe.diag(": recording")
+        assert "does not exist" in msg
+        assert probe.wait_for(lambda: probe.check()[0], 15)   # monitoring is not affected
+        (ok, _), = probe.set_parameters({"recording.directory": str(good)})
+        assert ok
+        ok, path = probe.set_recording(True)
+        assert ok and path.startswith(str(good))
+        # fill the file: the node records inputs, outputs and diagnostics
+        t_end = time.monotonic() + 40
+        while time.monotonic() < t_end:
+            d = probe.diag(": recording")
+            if d and d[0] == 2 and "File too large" in d[1]:
+                break
+            for k in range(20):
+                probe.publish(math.radians(30), 12.0 + 0.01 * k)
+            time.sleep(0.01)
+        lvl, msg, kv = probe.diag(": recording")
+        assert lvl == 2 and "File too large" in msg, msg
+        n0 = len(probe.since("damping_margin", 0))
+        time.sleep(0.5)
+        assert len(probe.since("damping_margin", 0)) > n0       # still monitoring
+        assert probe.check()[0]
+    finally:
+        probe.feed(None)
+        rc = stop_process(mon)
+    assert rc == 0
+    size = os.path.getsize(path)
+    assert size <= limit
+    n = sum(1 for _ in read_session(path))
+    assert n > 100                                   # readable as is, up to the cut
+    res = recover(path, output=path + ".fixed.mcap")
+    assert is_complete(path + ".fixed.mcap") and res.messages == n
