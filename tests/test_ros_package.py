@@ -1,0 +1,133 @@
+"""The ament_python layout: `colcon build` in a temporary workspace, then the ament
+index finds lib/foldwing_ros/monitor (as `ros2 run foldwing_ros monitor` would) and
+that executable starts and shuts down cleanly; also `python -m foldwing_ros.monitor`."""
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import pytest
+
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 200)))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="foldwing_roslog_"))
+
+pytest.importorskip("rclpy")
+pytest.importorskip("colcon_core")
+
+from foldwing_core import presets  # noqa: E402
+from foldwing_ros import envelope as E  # noqa: E402
+from foldwing_ros.testing import TEST_GRID_PARAMS, ros_environment  # noqa: E402
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+GRID = E.Grid(TEST_GRID_PARAMS["envelope.fold_step_deg"], TEST_GRID_PARAMS["envelope.u_max"],
+              TEST_GRID_PARAMS["envelope.speed_step"], TEST_GRID_PARAMS["n_modes"])
+
+
+def _args(cache):
+    p = dict(TEST_GRID_PARAMS)
+    p["envelope.cache_dir"] = cache
+    out = ["--ros-args"]
+    for k, v in p.items():
+        out += ["-p", f"{k}:={v}"]
+    return out
+
+
+def _wait_line(path, text, timeout):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if os.path.exists(path) and text in open(path, errors="replace").read():
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    d = str(tmp_path_factory.getbasetemp() / "envelope_cache")
+    E.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=d)
+    return d
+
+
+def test_colcon_build_and_ros2_run_layout(tmp_path, cache):
+    colcon = shutil.which("colcon") or os.path.join(os.path.dirname(sys.executable), "colcon")
+    assert os.path.exists(colcon), "colcon not installed"
+    ws = tmp_path / "ws"
+    (ws / "src").mkdir(parents=True)
+    # copy the package (not the venv, build products or sessions) as the source
+    shutil.copytree(REPO, ws / "src" / "foldwing_ros",
+                    ignore=shutil.ignore_patterns(".venv", ".git", "build", "install", "log",
+                                                  "recordings", "*.egg-info", "__pycache__",
+                                                  ".pytest_cache", ".hypothesis", "*.mcap"))
+    env = ros_environment(str(tmp_path / "ros_log"))
+    r = subprocess.run([colcon, "--log-base", str(ws / "log"), "build", "--base-paths",
+                        str(ws / "src"), "--build-base", str(ws / "build"),
+                        "--install-base", str(ws / "install")],
+                       cwd=ws, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    prefix = ws / "install" / "foldwing_ros"
+    # what install/setup.sh would add: the package's prefix to the ament index
+    env["AMENT_PREFIX_PATH"] = f"{prefix}{os.pathsep}{env['AMENT_PREFIX_PATH']}"
+    site = next((prefix / "lib").glob("python3*/site-packages"))
+    env["PYTHONPATH"] = str(site)
+    find = subprocess.run(
+        [sys.executable, "-c",
+         "from ament_index_python.packages import get_package_prefix, "
+         "get_package_share_directory as s; import os; p = get_package_prefix('foldwing_ros');"
+         "print(p); print(os.path.join(p, 'lib', 'foldwing_ros', 'monitor'));"
+         "print(os.path.exists(os.path.join(s('foldwing_ros'), 'package.xml')))"],
+        env=env, capture_output=True, text=True, timeout=60)
+    assert find.returncode == 0, find.stderr
+    found_prefix, exe, has_xml = find.stdout.split()
+    assert os.path.samefile(found_prefix, prefix) and has_xml == "True"
+    assert os.access(exe, os.X_OK)
+    assert os.access(os.path.join(found_prefix, "lib", "foldwing_ros", "sim_controller"), os.X_OK)
+    assert os.path.exists(os.path.join(found_prefix, "share", "foldwing_ros", "config",
+                                       "monitor.yaml"))
+    # `ros2 run foldwing_ros monitor` = execute <prefix>/lib/foldwing_ros/monitor
+    log = tmp_path / "monitor.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen([exe] + _args(cache), env=env, stdout=out,
+                                stderr=subprocess.STDOUT, cwd=tmp_path)
+    try:
+        assert _wait_line(str(log), "ready (cache", 30), open(log).read()
+        text = open(log).read()
+        assert "foldwing_monitor" in text and str(site) in _imported_from(env)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(20)
+    assert rc == 0, open(log).read()
+    assert "shutting down" in open(log).read()
+
+
+def _imported_from(env) -> str:
+    r = subprocess.run([sys.executable, "-c", "import foldwing_ros; print(foldwing_ros.__file__)"],
+                       env=env, capture_output=True, text=True, cwd="/", timeout=60)
+    return r.stdout
+
+
+def test_python_m_monitor_sigterm(tmp_path, cache):
+    env = ros_environment(str(tmp_path / "ros_log"))
+    log = tmp_path / "monitor.log"
+    rec = tmp_path / "sessions"
+    rec.mkdir()
+    with open(log, "wb") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "foldwing_ros.monitor"] + _args(cache)
+                                + ["-p", "recording.enabled:=true",
+                                   "-p", f"recording.directory:={rec}"],
+                                env=env, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        assert _wait_line(str(log), "ready (cache", 30), open(log).read()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(20)
+    assert rc == 0
+    text = open(log).read()
+    (f,) = list(rec.glob("*.mcap"))
+    assert f"session: {f}" in text
+    from foldwing_ros.mcap_tools import is_complete
+    assert is_complete(str(f))
