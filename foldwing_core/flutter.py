@@ -210,10 +210,10 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
                 U, _, c = _refine_crossing(wing, aero, speeds[i - 1], eta[i - 1, k],
                                            speeds[i], eta[i, k], False, atol)
                 ok &= c
-                intervals.append(Interval(k, onset[0], U, onset[1].imag / (2 * math.pi)))
+                intervals.append(Interval(k, float(onset[0]), float(U), float(onset[1].imag / (2 * math.pi))))
                 onset = None
         if onset is not None:
-            intervals.append(Interval(k, onset[0], None, onset[1].imag / (2 * math.pi)))
+            intervals.append(Interval(k, float(onset[0]), None, float(onset[1].imag / (2 * math.pi))))
     intervals.sort(key=lambda iv: iv.onset)
     # a growing real root (static, through η = 0) is divergence, not flutter
     flutter_ivs = [iv for iv in intervals if iv.frequency_onset > 0

@@ -20,7 +20,7 @@ import numpy as np
 from .aero import check_model
 from .modes import end_states
 from .params import Wing
-from .solve import _check_n, _check_speed, refine_many, still_air_roots
+from .solve import SolverError, _check_n, _check_speed, eigenvalues, refine_many, still_air_roots
 
 __all__ = ["Loci", "loci", "Tracker"]
 
@@ -73,6 +73,7 @@ class Tracker:
     eta_prev2: np.ndarray | None = None
     steps: int = 0
     halvings: int = 0
+    reseeds: int = 0
     converged: np.ndarray = field(default=None)
     eta0_scale: float = 1.0          # |η| of the lowest still-air mode, rad/s
 
@@ -121,6 +122,8 @@ class Tracker:
         gaps = self._gaps(pred)
         move = np.abs(eta - pred)
         ok = conv & ((move <= 0.5 * gaps) | (not strict))
+        # two modes on one root collide.  (Two modes on the two roots of one
+        # conjugate pair are legitimate: two real roots merge into such a pair.)
         for i in range(len(eta)):
             for j in range(i):
                 if abs(eta[i] - eta[j]) <= 1e-7 * abs(eta[i]):
@@ -151,13 +154,40 @@ class Tracker:
                             list(end_states(self.wing, self.aero, U, trial[0])[0]))
         return None
 
+    def _reseed(self, U, pred, trial):
+        """Give modes that continuation lost (Newton failed, or they collided
+        with another mode) the unclaimed roots of a global search nearest to
+        their predictions.  Returns the repaired trial, or None."""
+        eta, conv, ok, _ = trial
+        try:
+            cands = list(eigenvalues(self.wing, self.aero, U, len(pred) + 4))
+        except (SolverError, ValueError):
+            return None
+        eta = eta.copy()
+
+        def same(a, b):
+            return abs(a - b) <= 1e-7 * max(abs(a), 1e-300)
+        free = [c for c in cands if not any(same(c, eta[k]) for k in np.nonzero(ok)[0])]
+        for k in np.nonzero(~ok)[0]:
+            if not free:
+                return None
+            # a candidate or its conjugate, whichever continues the mode
+            opts = [(abs(c - pred[k]), i, c) for i, c in enumerate(free)]
+            opts += [(abs(c.conjugate() - pred[k]), i, c.conjugate()) for i, c in enumerate(free)]
+            _, i, c = min(opts, key=lambda t: t[0])
+            eta[k] = c
+            free.pop(i)
+        sig = list(end_states(self.wing, self.aero, U, eta)[0])
+        return eta, np.ones(len(eta), bool), np.ones(len(eta), bool), sig
+
     def advance(self, U_target: float, h_max: float):
         """Continue every mode to ``U_target`` (m/s) with steps ≤ ``h_max``.
 
-        Never hangs: below h_max/2¹⁶ a doubtful step is accepted with its
-        modes flagged in :attr:`converged` as Newton left them.
+        Never hangs: below h_max/2¹² a doubtful step is repaired from a global
+        search (:meth:`_reseed`), or else accepted with its modes flagged in
+        :attr:`converged` as Newton left them.
         """
-        h_min = h_max / 2 ** 16
+        h_min = h_max / 2 ** 12
         h = getattr(self, "_h", h_max)
         while self.U < U_target:
             h = min(h, h_max, U_target - self.U)
@@ -171,12 +201,15 @@ class Tracker:
                     break
                 h *= 0.5
                 self.halvings += 1
+            if not trial[2].all():
+                trial = self._reseed(U, pred, trial) or trial
+                self.reseeds += 1
             eta, conv, ok, sig = trial
             self.U_prev2, self.eta_prev2 = self.U_prev, self.eta_prev
             self.U_prev, self.eta_prev = self.U, self.eta
             self.U, self.eta, self.sig, self.converged = U, eta, sig, conv & ok
             self.steps += 1
-            h = min(2.0 * h, h_max) if ok.all() else 4 * h_min
+            h = min(2.0 * h, h_max) if ok.all() else h_max / 16
         self._h = h
         return self.eta
 
