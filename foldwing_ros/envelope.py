@@ -382,7 +382,13 @@ def _flutter_mode(r) -> int:
 
 
 def _init_worker():                                   # pragma: no cover - in the child
+    """Build workers run at lower CPU priority (nice +10): a monitor building its
+    envelope on a small machine keeps answering its inputs and ~/check first."""
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        os.nice(10)
+    except OSError:
+        pass
 
 
 class EnvelopeBuild:

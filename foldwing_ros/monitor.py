@@ -22,6 +22,7 @@ or ``python -m foldwing_ros.monitor``.
 """
 from __future__ import annotations
 
+import collections
 import json
 import math
 import os
@@ -31,6 +32,7 @@ import threading
 import time
 from typing import Optional
 
+import numpy as np
 import rclpy
 import rclpy.parameter
 import rclpy.signals
@@ -172,6 +174,7 @@ class FlutterMonitor(Node):
         self._last_log = 0.0
         self._closing = False
         self._seq: dict[str, int] = {}
+        self._latency: collections.deque = collections.deque(maxlen=2000)   # ns
         self.dropped: dict[str, int] = {}
         self.recorder: Optional[Recorder] = None
         self.recording_error = ""
@@ -498,11 +501,16 @@ class FlutterMonitor(Node):
                 self.dropped[topic] = self.dropped.get(topic, 0) + gap
         self._seq[topic] = n
 
-    def _after_state_input(self, t: int) -> None:
+    def _after_state_input(self, t: int, info=None) -> None:
         st = self.logic.evaluate(t)
         self._publish(self.pub_damping, Float64(data=float(st.damping_margin)), t)
         self._publish(self.pub_flutter, Float64(data=float(st.flutter_speed)), t)
         self._publish(self.pub_margin, Float64(data=float(st.speed_margin)), t)
+        if info is not None:                      # input written by DDS → margins published
+            try:
+                self._latency.append(time.time_ns() - int(info["source_timestamp"]))
+            except (KeyError, TypeError, ValueError):
+                pass
         if st.warning != self._last_warning:
             self._publish(self.pub_warning, Bool(data=st.warning), t)
             self._last_warning = st.warning
@@ -517,7 +525,7 @@ class FlutterMonitor(Node):
             self._count_drops("fold_angle", info)
             self._record(self.sub_fold.topic_name, "std_msgs/msg/Float64", msg, t)
             self.logic.on_fold_angle(msg.data, t)
-            self._after_state_input(t)
+            self._after_state_input(t, info)
 
     @_guarded
     def _on_airspeed(self, msg: Float64, info) -> None:
@@ -526,7 +534,7 @@ class FlutterMonitor(Node):
             self._count_drops("airspeed", info)
             self._record(self.sub_air.topic_name, "std_msgs/msg/Float64", msg, t)
             self.logic.on_airspeed(msg.data, t)
-            self._after_state_input(t)
+            self._after_state_input(t, info)
 
     @_guarded
     def _on_joints(self, msg: JointState, info) -> None:
@@ -535,7 +543,7 @@ class FlutterMonitor(Node):
             self._count_drops("joint_states", info)
             self._record(self.sub_joints.topic_name, "sensor_msgs/msg/JointState", msg, t)
             self.logic.on_joint_state(msg.name, msg.position, t)
-            self._after_state_input(t)
+            self._after_state_input(t, info)
 
     @_guarded
     def _on_command(self, msg: Float64, info) -> None:
@@ -667,6 +675,12 @@ class FlutterMonitor(Node):
         kv.update({"wing": str(self._p("wing")), "aero_model": str(self._p("aero_model")),
                    "envelope_state": self.logic.envelope_state})
         kv.update({k: str(v) for k, v in counts.items()})
+        lat = list(self._latency)
+        if lat:
+            q = np.percentile(np.array(lat) * 1e-6, [50, 99, 100])
+            kv.update({"input_latency_ms.p50": f"{q[0]:.3f}", "input_latency_ms.p99": f"{q[1]:.3f}",
+                       "input_latency_ms.max": f"{q[2]:.3f}",
+                       "input_latency_samples": str(len(lat))})
         kv["internal_errors"] = str(self.internal_errors)
         if self.last_internal_error:
             kv["last_internal_error"] = self.last_internal_error

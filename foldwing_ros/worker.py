@@ -33,6 +33,10 @@ __all__ = ["ExactWorker"]
 
 def _serve(conn) -> None:                                 # pragma: no cover - child process
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    try:
+        os.nice(5)                  # below the node itself: inputs and ~/check come first
+    except OSError:
+        pass
     env: Optional[Envelope] = None
     while True:
         try:
