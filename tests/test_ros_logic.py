@@ -72,8 +72,16 @@ def test_cache_key_and_roundtrip(env, tmp_path):
     assert E.load_cached(str(tmp_path), key) is None
 
 
-def test_load_wing():
+def test_load_wing(tmp_path):
     assert E.load_wing("duke") == presets.duke()
+    from foldwing_core import wingfile
+    path = str(tmp_path / "mine.yaml")
+    wingfile.save_wing(presets.duke(k=3.0), path)
+    w = E.load_wing(path)
+    assert E.wing_key(w) == E.wing_key(presets.duke(k=3.0))
+    (tmp_path / "bad.yaml").write_text("c: 0.1\n")
+    with pytest.raises(ValueError, match="bad.yaml"):
+        E.load_wing(str(tmp_path / "bad.yaml"))
     with pytest.raises(ValueError, match="preset"):
         E.load_wing("nope")
     with pytest.raises(ValueError):
