@@ -783,7 +783,9 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``foldwing`` argument parser with every sub-command of :data:`COMMANDS`."""
     p = _Parser(prog="foldwing",
                 description="Exact flutter eigenvalues of a two-segment folding wing "
-                            "(Liska & Dowell 2009). Fold angles in degrees; all else SI.")
+                            "(Liska & Dowell 2009). Fold angles in degrees; all else SI.",
+                epilog="Session tools (foldwing_ros, need mcap): foldwing mcap recover FILE, "
+                       "foldwing mcap info FILE, foldwing replay FILE.")
     p.add_argument("--version", action="version", version=f"foldwing {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     common = _common()
@@ -811,8 +813,31 @@ def _document(args, rep: Report) -> dict:
                    "diagnostics": rep.diagnostics})
 
 
+def _session_tools(argv) -> int:
+    """``foldwing mcap recover|info FILE`` and ``foldwing replay FILE``: the session
+    tools of foldwing_ros, reached from here at the edge only (the core library
+    never imports foldwing_ros); they need the mcap packages, not ROS."""
+    try:
+        from foldwing_ros import mcap_tools
+    except ImportError as exc:
+        print(f"foldwing: error: `foldwing {argv[0]}` needs foldwing_ros with the mcap "
+              f"packages (pip install mcap mcap-ros2-support): {exc}", file=sys.stderr)
+        return 2
+    if argv[0] == "replay":
+        return mcap_tools.replay_main(argv[1:])
+    tools = {"recover": mcap_tools.recover_main, "info": mcap_tools.info_main}
+    if len(argv) < 2 or argv[1] not in tools:
+        print("foldwing: error: usage: foldwing mcap {recover,info} FILE [options]",
+              file=sys.stderr)
+        return 2
+    return tools[argv[1]](argv[2:])
+
+
 def main(argv=None) -> int:
     """Run ``foldwing`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in ("mcap", "replay"):
+        return _session_tools(argv)
     args = build_parser().parse_args(argv)
     with warnings.catch_warnings():
         # The core evaluates log F where F can be exactly 0 (log 0 = -inf is then the

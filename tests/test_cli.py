@@ -455,3 +455,14 @@ def test_set_psi_in_radians_and_fold_angle_precedence(capsys):
     # --fold-angle (deg) is applied last, over the wing's and --set's angle
     p = run_here(capsys, "wing", "--set", "psi=0.5", "--fold-angle", "60", "--json")
     assert json.loads(p.stdout)["results"]["fold_angle_deg"] == 60.0
+
+
+def test_session_tools_are_reached_through_foldwing(tmp_path, capsys):
+    """`foldwing replay` / `foldwing mcap ...` delegate to foldwing_ros.mcap_tools
+    (the session tests record and replay real sessions; here: the wiring)."""
+    from foldwing_core.cli import main
+    pytest.importorskip("mcap")
+    assert main(["replay", str(tmp_path / "missing.mcap")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert main(["mcap", "bogus"]) == 2
+    assert "usage: foldwing mcap {recover,info}" in capsys.readouterr().err
