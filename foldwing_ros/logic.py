@@ -233,8 +233,9 @@ class MonitorLogic:
 
     # ---- configuration
     def set_envelope(self, env: Optional[Envelope], state: str = "ready", stale: bool = False):
-        if env is not self.envelope:
-            self.exact = self.exact_flutter = None
+        old = self.envelope
+        if (env is None) != (old is None) or (env is not None and env.key != old.key):
+            self.exact = self.exact_flutter = None        # results of another envelope
         self.envelope, self.envelope_state, self.envelope_stale = env, state, stale
 
     # ---- inputs

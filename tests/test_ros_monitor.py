@@ -269,7 +269,12 @@ def test_set_recording_and_replay(node, probe):
     assert ok and path.endswith(".mcap") and os.path.exists(path)
     assert node.get_parameter("recording.enabled").value is True
     settle(probe, math.radians(30), 12.0, seconds=1.0, command=math.radians(45))
+    (ok, _), = probe.set_parameters({"warn_speed_margin": 0.5})     # mid-session changes
+    settle(probe, math.radians(30), 14.0, seconds=0.5)          # margin 0.43 < 0.5
+    assert probe.check()[1]["level"] == "WARN"
+    assert probe.reload()[0]
     settle(probe, math.radians(45), 21.0, seconds=1.0)
+    (ok, _), = probe.set_parameters({"warn_speed_margin": 0.15})
     probe.feed(None)
     probe.publish(float("nan"), 10.0)
     time.sleep(0.3)
