@@ -322,7 +322,7 @@ class ReplayReport:
         lines = [f"session {self.path}",
                  f"  {s['duration_s']:.2f} s, {self.messages} messages ({self.inputs} inputs); "
                  f"{self.evaluations} evaluations replayed in {self.seconds:.2f} s",
-                 f"  envelope(s): " + ", ".join(self.envelopes),
+                 "  envelope(s): " + ", ".join(self.envelopes),
                  f"  airspeed up to {self.max_airspeed:.2f} m/s; fold angle "
                  f"{s['fold_angle_range_deg'][0] if s['fold_angle_range_deg'][0] is not None else float('nan'):.1f}"
                  f" … {s['fold_angle_range_deg'][1] if s['fold_angle_range_deg'][1] is not None else float('nan'):.1f}°",

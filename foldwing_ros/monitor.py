@@ -11,11 +11,15 @@ executor callback:
   (:class:`foldwing_ros.worker.ExactWorker`);
 * recording is a bounded queue drained by the recorder's own thread.
 
-Callback groups: inputs, the publish timer and hand-overs share one mutually
-exclusive group (so the logic is single-threaded and a recorded session
-replays in order); ``~/check`` is in its own reentrant group and answers from
-the same logic under a lock (microseconds) even while the envelope is being
-rebuilt; ``~/set_recording`` and ``~/reload`` are in a third group.
+Threads: the input subscriptions are on a companion node (``foldwing_monitor_io``)
+spun by its own single-threaded executor; this node's services, timer and
+parameter services by another (:class:`MonitorRunner`).  One lock guards the
+logic, and every input is recorded, evaluated and its outputs recorded under it,
+so a recorded session replays in order.  ``~/check`` answers from the same logic
+(microseconds under the lock), also while the envelope is being rebuilt.
+Callback groups (mutually exclusive for the timer and the control services,
+reentrant for ``~/check``) take effect when the node is spun by a
+MultiThreadedExecutor (``FOLDWING_EXECUTOR=multi``).
 
 Run:  ``ros2 run foldwing_ros monitor --ros-args --params-file config/monitor.yaml``
 or ``python -m foldwing_ros.monitor``.
@@ -47,7 +51,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
                        qos_profile_sensor_data)
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64, Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Bool, Float64, Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 import foldwing_core
@@ -187,7 +191,12 @@ class FlutterMonitor(Node):
         self._build_spec = ""
         self._env_spec: Optional[dict] = None         # what the active envelope was built for
 
+        # callback groups (they matter when this node is spun by a MultiThreadedExecutor):
+        # the timer; ~/check (reentrant, answers beside everything else); the control
+        # services.  The inputs have their own group on the io node (its own executor).
+        # The logic itself is guarded by self._lock.
         self._g_in = MutuallyExclusiveCallbackGroup()
+        self._g_io = MutuallyExclusiveCallbackGroup()
         self._g_check = ReentrantCallbackGroup()
         self._g_ctl = MutuallyExclusiveCallbackGroup()
 
@@ -217,15 +226,15 @@ class FlutterMonitor(Node):
                                     context=self.context, start_parameter_services=False)
         sub = self.io.create_subscription
         self.sub_fold = sub(Float64, p("topics.fold_angle"), self._on_fold,
-                            qos_profile_sensor_data, callback_group=self._g_in)
+                            qos_profile_sensor_data, callback_group=self._g_io)
         self.sub_air = sub(Float64, p("topics.airspeed"), self._on_airspeed,
-                           qos_profile_sensor_data, callback_group=self._g_in)
+                           qos_profile_sensor_data, callback_group=self._g_io)
         self.sub_cmd = sub(Float64, p("topics.fold_angle_command"), self._on_command,
-                           qos_profile_sensor_data, callback_group=self._g_in)
+                           qos_profile_sensor_data, callback_group=self._g_io)
         self.sub_joints = None
         if p("topics.joint_states"):
             self.sub_joints = sub(JointState, p("topics.joint_states"), self._on_joints,
-                                  qos_profile_sensor_data, callback_group=self._g_in)
+                                  qos_profile_sensor_data, callback_group=self._g_io)
 
         self.create_service(Trigger, "~/check", self._srv_check, callback_group=self._g_check)
         self.create_service(SetBool, "~/set_recording", self._srv_recording,

@@ -52,10 +52,6 @@ def _prefixes():
     for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
         if p:
             yield p
-    try:                                                   # pragma: no cover - ROS present
-        from ament_index_python.packages import get_package_share_directory  # noqa: F401
-    except ImportError:
-        pass
 
 
 def msg_text(type_name: str) -> str:

@@ -63,7 +63,6 @@ class SimController:
     """The node (created lazily so :func:`state_at` needs no rclpy)."""
 
     def __init__(self):
-        import rclpy  # noqa: F401
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from sensor_msgs.msg import JointState
