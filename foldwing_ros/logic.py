@@ -68,6 +68,13 @@ class Settings:
     stale_timeout: float = 0.5          # s
     exact_max_age: float = 2.0          # s: an exact result older than this is ignored
 
+    @property
+    def damping_band(self) -> float:
+        """Hysteresis of the damping criterion: 0.1·hysteresis above a positive
+        min_damping_ratio; none at ≤ 0 (ζ → 0 as U → 0, so a band above 0 would
+        hold the warning at low speed)."""
+        return 0.1 * self.hysteresis if self.min_damping_ratio > 0 else 0.0
+
     def validate(self) -> None:
         if not (0.0 < self.critical_speed_margin < 1.0):
             raise ValueError(f"critical_speed_margin = {self.critical_speed_margin} out of (0, 1)")
@@ -200,7 +207,7 @@ class _Latch:
             on = True
         elif on:
             if (speed_margin >= s.warn_speed_margin + s.hysteresis
-                    and zeta >= s.min_damping_ratio + 0.1 * s.hysteresis):
+                    and zeta >= s.min_damping_ratio + s.damping_band - NEUTRAL):
                 on = False
         elif speed_margin < s.warn_speed_margin or zeta < s.min_damping_ratio - NEUTRAL:
             on = True
@@ -402,9 +409,9 @@ class MonitorLogic:
                     if z_used < s.min_damping_ratio - NEUTRAL:
                         reasons.append(f"damping ratio {z_used:.4g} below min_damping_ratio "
                                        f"{s.min_damping_ratio:g}")
-                    elif z_used < s.min_damping_ratio + 0.1 * s.hysteresis:
+                    elif z_used < s.min_damping_ratio + s.damping_band - NEUTRAL:
                         reasons.append(f"damping ratio {z_used:.4g} in the hysteresis band "
-                                       f"(clears at {s.min_damping_ratio + 0.1 * s.hysteresis:g})")
+                                       f"(clears at {s.min_damping_ratio + s.damping_band:g})")
                 warn = True
         elif commit:
             self._latch.on = True

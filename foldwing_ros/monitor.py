@@ -110,8 +110,8 @@ PARAMETERS = {
                               False),
     "min_damping_ratio": (0.0, "warn when the least modal damping ratio is below this",
                           _frange(-1.0, 0.99), False),
-    "hysteresis": (0.02, "the warning clears only this far (speed margin; x0.1 for damping) "
-                         "above its threshold", _frange(0.0, 0.49), False),
+    "hysteresis": (0.02, "the warning clears only this far above its threshold (speed margin; "
+                         "x0.1 for a positive min_damping_ratio)", _frange(0.0, 0.49), False),
     "stale_timeout": (0.5, "s without fold_angle or airspeed -> STALE", _frange(0.01, 3600.0),
                       False),
     "publish_rate": (10.0, "Hz of diagnostics, flutter_warning, modes, predicted/*",

@@ -164,6 +164,23 @@ def test_warning_hysteresis(env):
     assert at(0.16).warning          # inside the band: still on
     assert not at(0.175).warning     # above 0.15 + 0.02
     assert at(0.04).level == ERROR
+    # at low speed ζ → 0: with min_damping_ratio = 0 there is no damping band, so a
+    # warning latched at start-up clears at standstill
+    lg0 = _logic(env)
+    lg0.evaluate(S)
+    assert lg0._latch.on
+    lg0.on_fold_angle(psi, 2 * S)
+    lg0.on_airspeed(0.5, 2 * S)
+    assert lg0.evaluate(2 * S).level == OK
+    # a positive min_damping_ratio has a band of 0.1 * hysteresis
+    lg1 = _logic(env, min_damping_ratio=0.003)
+    zeta = lambda u: float(env.modes_at(psi, u)[0].min())          # noqa: E731
+    u_lo = next(u for u in np.arange(1, 20, 0.1) if zeta(u) > 0.003)
+    u_hi = next(u for u in np.arange(u_lo, 20, 0.1) if zeta(u) > 0.003 + 0.002)
+    for u, warn in ((1.0, True), (u_lo, True), (u_hi, False)):
+        lg1.on_fold_angle(psi, 3 * S)
+        lg1.on_airspeed(u, 3 * S)
+        assert lg1.evaluate(3 * S).warning == warn, u
     # commit=False (~/check) does not move the latch
     lg.on_airspeed(0.5 * uc, t + 1)
     assert not lg.evaluate(t + 1, commit=False).warning
