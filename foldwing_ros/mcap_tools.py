@@ -538,26 +538,14 @@ def replay(path: str, cache_dir: Optional[str] = None, rebuild: bool = False,
         st = status
         p = st.prediction
         rep.outputs_compared += 1
-        if kind == "damping_margin":
-            cmp_float(t, m.topic, "data", m.msg.data, st.damping_margin)
-        elif kind == "flutter_speed":
-            cmp_float(t, m.topic, "data", m.msg.data, st.flutter_speed)
-        elif kind == "speed_margin":
-            cmp_float(t, m.topic, "data", m.msg.data, st.speed_margin)
-        elif kind == "flutter_warning":
+        # the scalar outputs: current state, and the same for the commanded fold
+        base, src = (kind[len("predicted/"):], p) if kind.startswith("predicted/") else (kind, st)
+        if base in ("damping_margin", "flutter_speed", "speed_margin"):
+            cmp_float(t, m.topic, "data", m.msg.data, getattr(src, base))
+        elif base == "flutter_warning":
             rep.values_compared += 1
-            if bool(m.msg.data) != st.warning:
-                mism(t, m.topic, "data", bool(m.msg.data), st.warning)
-        elif kind == "predicted/damping_margin":
-            cmp_float(t, m.topic, "data", m.msg.data, p.damping_margin)
-        elif kind == "predicted/flutter_speed":
-            cmp_float(t, m.topic, "data", m.msg.data, p.flutter_speed)
-        elif kind == "predicted/speed_margin":
-            cmp_float(t, m.topic, "data", m.msg.data, p.speed_margin)
-        elif kind == "predicted/flutter_warning":
-            rep.values_compared += 1
-            if bool(m.msg.data) != p.warning:
-                mism(t, m.topic, "data", bool(m.msg.data), p.warning)
+            if bool(m.msg.data) != src.warning:
+                mism(t, m.topic, "data", bool(m.msg.data), src.warning)
         elif kind == "modes":
             rec = np.asarray(m.msg.data, float)
             mine = np.column_stack([st.mode_freq, st.mode_zeta]).ravel() if len(
