@@ -5,11 +5,12 @@ s1(0), s1(ℓ1), s2(0), s2(ℓ2), s = [h, h', h'', h''', φ, φ'] in y* = y/L, w
 the outboard state written in the *absolute* variables
 ĥ2 = h2 + h1(ℓ1)cosψ, φ̂2 = φ2 + φ1(ℓ1)cosψ (which carry the particular
 solution of Eq. 20 for free, model.md §4.2).  :func:`functionals` returns
-these as a (N, 12, 24) array R; the boundary matrix of any basis follows by
-applying R to the basis' end states.
+these as a (N, 12, 24) array R = R0 + η² R2; the boundary matrix of any basis
+is R applied to the basis' end states, (N, 24, 12).
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -32,74 +33,84 @@ IN0, INL, OUT0, OUTL = 0, 6, 12, 18
 CONFLUENCE_GAP = 1e-3
 
 
-def functionals(wing: Wing, eta) -> np.ndarray:
-    """R (N, 12, 24): BC rows 1–12 of model.md Table M2 as functionals of end states."""
-    eta = np.atleast_1d(np.asarray(eta, dtype=complex))
-    n = eta.shape[0]
+@functools.lru_cache(maxsize=256)
+def _functionals(wing: Wing):
+    """(R0, R2), each (12, 24) real: BC rows 1–12 of model.md Table M2 are
+    R0 + η² R2 applied to the 24 end-state components."""
     L = wing.span
     cs, s2 = math.cos(wing.psi), math.sin(wing.psi) ** 2
-    e2 = eta * eta
-    R = np.zeros((n, 12, 24), dtype=complex)
-    R[:, 0, IN0 + H] = 1.0                                  # BC1  h1(0) = 0
-    R[:, 1, IN0 + H1] = 1.0                                 # BC2  h1'(0) = 0
-    R[:, 2, IN0 + P] = 1.0                                  # BC3  φ1(0) = 0
-    R[:, 3, OUT0 + H], R[:, 3, INL + H] = 1.0, -cs          # BC4  h2(0) = 0
-    R[:, 4, OUT0 + P], R[:, 4, INL + P] = 1.0, -cs          # BC5  φ2(0) = 0
-    R[:, 5, OUTL + H2] = 1.0                                # BC6  h2''(ℓ2) = 0
-    R[:, 6, OUTL + H3] = 1.0                                # BC7  h2'''(ℓ2) = 0
-    R[:, 7, OUTL + P1] = 1.0                                # BC8  φ2'(ℓ2) = 0
+    R0 = np.zeros((12, 24))
+    R2 = np.zeros((12, 24))
+    R0[0, IN0 + H] = 1.0                                  # BC1  h1(0) = 0
+    R0[1, IN0 + H1] = 1.0                                 # BC2  h1'(0) = 0
+    R0[2, IN0 + P] = 1.0                                  # BC3  φ1(0) = 0
+    R0[3, OUT0 + H], R0[3, INL + H] = 1.0, -cs            # BC4  h2(0) = 0
+    R0[4, OUT0 + P], R0[4, INL + P] = 1.0, -cs            # BC5  φ2(0) = 0
+    R0[5, OUTL + H2] = 1.0                                # BC6  h2''(ℓ2) = 0
+    R0[6, OUTL + H3] = 1.0                                # BC7  h2'''(ℓ2) = 0
+    R0[7, OUTL + P1] = 1.0                                # BC8  φ2'(ℓ2) = 0
     # BC9 (× L/GJ): twist moment at the hinge with the folded outboard inertia, Eq. M15
     l2 = wing.l2
-    R[:, 8, INL + P1], R[:, 8, OUT0 + P1] = 1.0, -cs
-    R[:, 8, INL + P] = L * s2 * e2 * (wing.m * l2 ** 3 / 3 + wing.I_y * l2) / wing.GJ
-    R[:, 8, INL + H] = L * s2 * e2 * wing.S_y * l2 / wing.GJ
+    R0[8, INL + P1], R0[8, OUT0 + P1] = 1.0, -cs
+    R2[8, INL + P] = L * s2 * (wing.m * l2 ** 3 / 3 + wing.I_y * l2) / wing.GJ
+    R2[8, INL + H] = L * s2 * wing.S_y * l2 / wing.GJ
     # BC10 (× L³/EI): shear at the hinge, Eq. M16 (the print has φ2 for φ1 here)
-    R[:, 9, OUT0 + H3], R[:, 9, INL + H3] = cs, -1.0
-    R[:, 9, INL + H] = L ** 3 * s2 * e2 * wing.m * l2 / wing.EI
-    R[:, 9, INL + P] = L ** 3 * s2 * e2 * wing.S_y * l2 / wing.EI
+    R0[9, OUT0 + H3], R0[9, INL + H3] = cs, -1.0
+    R2[9, INL + H] = L ** 3 * s2 * wing.m * l2 / wing.EI
+    R2[9, INL + P] = L ** 3 * s2 * wing.S_y * l2 / wing.EI
     # BC11 (× L/k): hinge spring, Eq. M13; k = inf gives slope continuity
     flex = 0.0 if math.isinf(wing.k) else wing.EI / (wing.k * L)
     scale = 1.0 / max(1.0, flex)         # keep the row O(1) for a soft hinge
-    R[:, 10, OUT0 + H1], R[:, 10, INL + H1] = scale, -scale
-    R[:, 10, INL + H2] = -flex * scale
+    R0[10, OUT0 + H1], R0[10, INL + H1] = scale, -scale
+    R0[10, INL + H2] = -flex * scale
     # BC12 (× L²): bending moment continuity, Eq. M14 (the print swaps 0 and ℓ1)
-    R[:, 11, INL + H2], R[:, 11, OUT0 + H2] = 1.0, -1.0
-    return R
+    R0[11, INL + H2], R0[11, OUT0 + H2] = 1.0, -1.0
+    for R in (R0, R2):
+        R.flags.writeable = False        # shared by every call through the cache
+    return R0, R2
 
 
-def _apply(R, S0_1, Sl_1, S0_2, Sl_2):
-    inboard = R[:, :, IN0:INL] @ S0_1 + R[:, :, INL:OUT0] @ Sl_1
-    outboard = R[:, :, OUT0:OUTL] @ S0_2 + R[:, :, OUTL:] @ Sl_2
-    return np.concatenate([inboard, outboard], axis=-1)
+def functionals(wing: Wing, eta) -> np.ndarray:
+    """R (N, 12, 24): BC rows 1–12 of model.md Table M2 as functionals of end states."""
+    e2 = np.atleast_1d(np.asarray(eta, dtype=complex)) ** 2
+    R0, R2 = _functionals(wing)
+    return R0 + e2[:, None, None] * R2
+
+
+def _apply(wing: Wing, eta, S):
+    """D = R(η) S for end states S (N, 24, 12); only BC9 and BC10 depend on η."""
+    R0, R2 = _functionals(wing)
+    D = R0 @ S
+    D[:, 8:10] += (eta * eta)[:, None, None] * (R2[8:10] @ S)
+    return D
 
 
 def boundary_matrix(wing: Wing, aero: str, eta, U: float):
     """The scaled 12×12 boundary matrix D(η) in the exponential basis (Appendix C).
 
     Returns (D, parts) with D (N, 12, 12) and parts a dict of the spatial
-    solution (lam_hat, lam, vec, S0/Sl per segment) needed for mode shapes.
-    Columns 0–5 are inboard (roots k = 0..2 growing toward the hinge, then
-    decaying from the root), 6–11 outboard likewise.
+    solution (gammas, lam_hat, lam, vec, and S, the (N, 24, 12) end states of
+    the basis) needed for mode shapes.  Columns 0–5 are inboard (roots
+    k = 0..2 growing toward the hinge, then decaying from the root), 6–11
+    outboard likewise.
     """
     eta = np.atleast_1d(np.asarray(eta, dtype=complex))
     g = spatial.gammas(wing, aero, eta, U)
     lam_hat, lam, vec = spatial.spatial_roots(*g)
     L = wing.span
-    S0_1, Sl_1 = spatial.basis_states(lam, vec, wing.l1 / L)
-    S0_2, Sl_2 = spatial.basis_states(lam, vec, wing.l2 / L)
-    D = _apply(functionals(wing, eta), S0_1, Sl_1, S0_2, Sl_2)
-    parts = dict(gammas=g, lam_hat=lam_hat, lam=lam, vec=vec,
-                 S=(S0_1, Sl_1, S0_2, Sl_2))
-    return D, parts
+    S = spatial.end_state_matrix(lam, vec, wing.l1 / L, wing.l2 / L)
+    parts = dict(gammas=g, lam_hat=lam_hat, lam=lam, vec=vec, S=S)
+    return _apply(wing, eta, S), parts
 
 
 def _relative_gap(lam_hat):
-    scale = np.abs(lam_hat).max(-1)
-    d01 = np.abs(lam_hat[:, 0] - lam_hat[:, 1])
-    d02 = np.abs(lam_hat[:, 0] - lam_hat[:, 2])
-    d12 = np.abs(lam_hat[:, 1] - lam_hat[:, 2])
-    small = np.abs(lam_hat).min(-1)          # λ̂ → 0: the ± pair of that root merges
-    return np.minimum(np.minimum(d01, d02), np.minimum(d12, small)) / np.where(scale > 0, scale, 1.0)
+    a = np.abs(lam_hat)
+    gap = np.minimum(np.minimum(np.abs(lam_hat[:, 0] - lam_hat[:, 1]),
+                                np.abs(lam_hat[:, 0] - lam_hat[:, 2])),
+                     np.minimum(np.abs(lam_hat[:, 1] - lam_hat[:, 2]),
+                                a.min(-1)))      # λ̂ → 0: the ± pair of that root merges
+    scale = a.max(-1)
+    return gap / np.where(scale > 0, scale, 1.0)
 
 
 def characteristic_tm(wing: Wing, aero: str, eta, U: float) -> np.ndarray:
@@ -112,14 +123,36 @@ def characteristic_tm(wing: Wing, aero: str, eta, U: float) -> np.ndarray:
     eta = np.atleast_1d(np.asarray(eta, dtype=complex))
     K = spatial.state_matrix(*spatial.gammas(wing, aero, eta, U))
     L = wing.span
-    P1 = spatial.transfer(K, wing.l1 / L)
-    P2 = spatial.transfer(K, wing.l2 / L)
-    R = functionals(wing, eta)
-    D = np.concatenate([R[:, :, IN0:INL] + R[:, :, INL:OUT0] @ P1,
-                        R[:, :, OUT0:OUTL] + R[:, :, OUTL:] @ P2], axis=-1)
-    sign, logabs = np.linalg.slogdet(D)
+    S = np.zeros((eta.shape[0], 24, 12), dtype=complex)
+    eye = np.eye(6)
+    S[:, IN0:INL, 0:6] = eye                       # the basis is the initial state
+    S[:, INL:OUT0, 0:6] = spatial.transfer(K, wing.l1 / L)
+    S[:, OUT0:OUTL, 6:12] = eye
+    S[:, OUTL:, 6:12] = spatial.transfer(K, wing.l2 / L)
+    sign, logabs = np.linalg.slogdet(_apply(wing, eta, S))
     with np.errstate(divide="ignore"):          # an exact root: log F = -inf
         return logabs + np.log(sign)
+
+
+def _det3(E0, E1, E2):
+    """det of the 3×3 matrices with rows E0, E1, E2 (each (N, 3))."""
+    return (E0[:, 0] * (E1[:, 1] * E2[:, 2] - E1[:, 2] * E2[:, 1])
+            - E0[:, 1] * (E1[:, 0] * E2[:, 2] - E1[:, 2] * E2[:, 0])
+            + E0[:, 2] * (E1[:, 0] * E2[:, 1] - E1[:, 1] * E2[:, 0]))
+
+
+def _log_f(D, parts):
+    """Eq. M30 from the exponential-basis D and its spatial solution; nan where
+    the λ̂'s are too close for the exponential basis (caller falls back)."""
+    lam_hat, lam, vec = parts["lam_hat"], parts["lam"], parts["vec"]
+    sign, logabs = np.linalg.slogdet(D)
+    B, A = vec[..., 1], vec[..., 0]
+    det_e = _det3(B, lam_hat * B, A)                    # columns = roots
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = (logabs + np.log(sign) + lam.sum(-1) - math.log(64.0)
+               - np.log(lam_hat).sum(-1) - 4.0 * np.log(det_e))
+    out[(_relative_gap(lam_hat) < CONFLUENCE_GAP) | ~np.isfinite(out)] = np.nan
+    return out
 
 
 def characteristic(wing: Wing, aero: str, eta, U: float) -> np.ndarray:
@@ -135,16 +168,11 @@ def characteristic(wing: Wing, aero: str, eta, U: float) -> np.ndarray:
     Vectorised over ``eta`` (rad/s).
     """
     eta = np.atleast_1d(np.asarray(eta, dtype=complex))
-    D, p = boundary_matrix(wing, aero, eta, U)
-    lam_hat, lam, vec = p["lam_hat"], p["lam"], p["vec"]
-    sign, logabs = np.linalg.slogdet(D)
-    B, A = vec[..., 1], vec[..., 0]
-    E = np.stack([B, lam_hat * B, A], axis=-2)           # (N, 3, 3), columns = roots
-    esign, elog = np.linalg.slogdet(E)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = (logabs + np.log(sign) + lam.sum(-1) - math.log(64.0)
-               - np.log(lam_hat).sum(-1) - 4.0 * (elog + np.log(esign)))
-    bad = (_relative_gap(lam_hat) < CONFLUENCE_GAP) | ~np.isfinite(out)
+    return _with_fallback(wing, aero, eta, U, _log_f(*boundary_matrix(wing, aero, eta, U)))
+
+
+def _with_fallback(wing, aero, eta, U, out):
+    bad = np.isnan(out)
     if bad.any():
         out[bad] = characteristic_tm(wing, aero, eta[bad], U)
     return out

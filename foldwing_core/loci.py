@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .aero import check_model
-from .modes import end_states
+from .modes import _signature, end_states
 from .params import Wing
-from .solve import SolverError, _check_n, _check_speed, eigenvalues, refine_many, still_air_roots
+from .solve import SolverError, _check_n, _check_speed, _newton, eigenvalues, still_air_roots
 
 __all__ = ["Loci", "loci", "Tracker"]
 
@@ -116,9 +116,7 @@ class Tracker:
         prediction and correlated with its previous shape)."""
         starts = pred if starts is None else starts
         atol = 1e-10 * abs(self.eta0_scale)
-        roots = refine_many(self.wing, self.aero, U, starts, maxiter=25, atol=atol)
-        eta = np.array([r.eta for r in roots])
-        conv = np.array([r.converged for r in roots])
+        eta, conv, _, _, D, S = _newton(self.wing, self.aero, U, starts, maxiter=25, atol=atol)
         gaps = self._gaps(pred)
         move = np.abs(eta - pred)
         ok = conv & ((move <= 0.5 * gaps) | (not strict))
@@ -128,9 +126,9 @@ class Tracker:
             for j in range(i):
                 if abs(eta[i] - eta[j]) <= 1e-7 * abs(eta[i]):
                     ok[i] = ok[j] = False
-        sig = list(self.sig)
+        # the signature from the last Newton evaluation, within one step of the root
+        sig = list(_signature(D, S)[0])
         if ok.all() and strict:
-            sig = list(end_states(self.wing, self.aero, U, eta)[0])
             for k in range(len(eta)):
                 if _mac(sig[k], self.sig[k]) < 0.8 and move[k] > 1e-3 * gaps[k]:
                     ok[k] = False
@@ -150,8 +148,7 @@ class Tracker:
                     side = -side
                 trial = self._try(U, pred, starts, strict=False)
                 if trial[2].all():
-                    return (trial[0], trial[1], trial[2],
-                            list(end_states(self.wing, self.aero, U, trial[0])[0]))
+                    return trial
         return None
 
     def _reseed(self, U, pred, trial):

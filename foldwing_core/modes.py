@@ -58,12 +58,12 @@ def end_states(wing: Wing, aero: str, U: float, eta):
     basis-free mode signature, used for tracking by correlation), unit norm,
     and the residual σ_min/σ_max.  Vectorised: returns arrays (N, 24), (N,)."""
     D, p = boundary_matrix(wing, aero, np.atleast_1d(eta), U)
+    return _signature(D, p["S"])
+
+
+def _signature(D, S):
     _, s, vh = np.linalg.svd(D)
-    C = vh[:, -1, :].conj()                                   # (N, 12)
-    S0_1, Sl_1, S0_2, Sl_2 = p["S"]
-    mv = lambda S, c: np.einsum("nij,nj->ni", S, c)
-    q = np.concatenate([mv(S0_1, C[:, :6]), mv(Sl_1, C[:, :6]),
-                        mv(S0_2, C[:, 6:]), mv(Sl_2, C[:, 6:])], axis=1)
+    q = np.einsum("nij,nj->ni", S, vh[:, -1, :].conj())      # S·C, C the null vector
     return q / np.linalg.norm(q, axis=1, keepdims=True), s[:, -1] / s[:, 0]
 
 

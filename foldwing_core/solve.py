@@ -13,6 +13,7 @@ Four tools, all on :func:`foldwing_core.boundary.characteristic`:
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -20,7 +21,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .aero import check_model
-from .boundary import boundary_matrix, characteristic
+from .boundary import _log_f, _with_fallback, boundary_matrix, characteristic
 from .params import Wing
 
 __all__ = ["Root", "refine", "refine_many", "residual", "imaginary_axis_roots", "real_axis_roots",
@@ -62,6 +63,60 @@ def residual(wing: Wing, aero: str, U: float, eta) -> np.ndarray:
     return s[:, -1] / s[:, 0]
 
 
+def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: int = 60,
+            atol: float = 0.0):
+    """Vectorised Newton on F; returns (eta, converged, iterations, step, D, S),
+    D (N, 12, 12) and S (N, 24, 12) the exponential basis at each last
+    *evaluated* point (within one step of the root), for mode signatures."""
+    eta = np.array(np.atleast_1d(eta0), dtype=complex)
+    n = eta.size
+    conv = np.zeros(n, bool)
+    iters = np.full(n, maxiter)
+    last = np.full(n, np.inf)
+    D_last = np.zeros((n, 12, 12), complex)
+    S_last = np.zeros((n, 24, 12), complex)
+    step_prev = np.zeros(n, complex)
+    active = np.arange(n)
+    for it in range(1, maxiter + 1):
+        e = eta[active]
+        m = e.size
+        scale = np.maximum(np.abs(e), 1e-3)
+        h = 1e-7 * scale
+        pts = np.concatenate([e, e + h, e - h])
+        D, parts = boundary_matrix(wing, aero, pts, U)
+        f = _with_fallback(wing, aero, pts, U, _log_f(D, parts)).reshape(3, -1)
+        D_last[active], S_last[active] = D[:m], parts["S"][:m]
+        F0, Fp, Fm = np.exp(f - f[0].real)
+        dF = (Fp - Fm) / (2 * h)
+        bad = ~(np.isfinite(F0) & np.isfinite(dF) & (dF != 0))
+        with np.errstate(all="ignore"):
+            step = np.where(bad, 0, -F0 / np.where(bad, 1, dF))
+            sp = step_prev[active]
+            ratio = np.abs(step) / np.where(sp == 0, np.inf, np.abs(sp))
+            double = (ratio > 0.4) & (ratio < 0.6) & (np.abs(np.angle(step / np.where(sp == 0, 1, sp))) < 0.2)
+            # error left after a quadratically converging step: K|step|²,
+            # K = |step|/|step_prev|² measured from the last two steps
+            quad = (sp != 0) & (ratio < 0.1) & (np.abs(step) <= 1e-4 * scale)
+            err_after = np.where(quad, ratio * ratio * np.abs(step), np.inf)
+        step = np.where(double, 2.0 * step, step)              # multiplicity-2 acceleration
+        big = np.abs(step) > 0.5 * scale
+        step = np.where(big, step * 0.5 * scale / np.where(big, np.abs(step), 1), step)
+        e = e + step
+        eta[active] = e
+        step_prev[active] = step
+        lim = np.maximum(tol * np.abs(e), atol)
+        done = ((np.abs(step) <= lim) | (err_after <= lim)) & ~bad
+        stop = done | bad
+        conv[active[done]] = True
+        iters[active[stop]] = it
+        last[active[stop]] = np.where(bad, np.inf, np.abs(step))[stop]
+        active = active[~stop]
+        if active.size == 0:
+            break
+    last[active] = np.abs(step_prev[active])
+    return eta, conv, iters, last, D_last, S_last
+
+
 def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,
                 maxiter: int = 60, atol: float = 0.0) -> list:
     """Newton's method on F from each of ``eta0`` until |Δη| ≤ max(tol·|η|, atol).
@@ -69,7 +124,10 @@ def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,
     All starting points iterate in lock-step through one vectorised call of
     the characteristic function per iteration (the cost is per call, not per
     point).  ``atol`` (rad/s) matters only for roots at or near η = 0
-    (divergence), where a relative tolerance cannot be met.
+    (divergence), where a relative tolerance cannot be met.  Once the steps
+    shrink quadratically (|Δη_k| < 0.1|Δη_{k-1}|), the error left after a step,
+    |Δη_k|³/|Δη_{k-1}|², is what is held to the tolerance: that saves the
+    last, confirming iteration.
 
     F' comes from a central difference of F with step 1e-7|η|: F is analytic,
     so its truncation error (~1e-14 relative) only slows the last iteration, it
@@ -79,41 +137,9 @@ def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,
     ratio 1/2; doubling the step once the ratio is seen restores speed.
     Returns one :class:`Root` per start.
     """
-    eta = np.array(np.atleast_1d(eta0), dtype=complex)
-    n = eta.size
-    out = [None] * n
-    step_prev = np.zeros(n, complex)
-    active = np.arange(n)
-    for it in range(1, maxiter + 1):
-        e = eta[active]
-        scale = np.maximum(np.abs(e), 1e-3)
-        h = 1e-7 * scale
-        f = characteristic(wing, aero, np.concatenate([e, e + h, e - h]), U).reshape(3, -1)
-        F0, Fp, Fm = np.exp(f - f[0].real)
-        dF = (Fp - Fm) / (2 * h)
-        bad = ~(np.isfinite(F0) & np.isfinite(dF) & (dF != 0))
-        with np.errstate(all="ignore"):
-            step = np.where(bad, 0, -F0 / np.where(bad, 1, dF))
-            sp = step_prev[active]
-            ratio = np.abs(step) / np.where(sp == 0, np.inf, np.abs(sp))
-            double = (ratio > 0.4) & (ratio < 0.6) & (np.abs(np.angle(step / np.where(sp == 0, 1, sp))) < 0.2)
-        step = np.where(double, 2.0 * step, step)              # multiplicity-2 acceleration
-        big = np.abs(step) > 0.5 * scale
-        step = np.where(big, step * 0.5 * scale / np.where(big, np.abs(step), 1), step)
-        e = e + step
-        eta[active] = e
-        step_prev[active] = step
-        done = (np.abs(step) <= np.maximum(tol * np.abs(e), atol)) & ~bad
-        for j in np.nonzero(done | bad)[0]:
-            k = active[j]
-            out[k] = Root(complex(e[j]), bool(done[j]), it,
-                          float("inf") if bad[j] else float(abs(step[j])))
-        active = active[~(done | bad)]
-        if active.size == 0:
-            break
-    for k in active:
-        out[k] = Root(complex(eta[k]), False, maxiter, float(abs(step_prev[k])))
-    return out
+    eta, conv, iters, last, _, _ = _newton(wing, aero, U, eta0, tol, maxiter, atol)
+    return [Root(complex(e), bool(c), int(i), float(s))
+            for e, c, i, s in zip(eta, conv, iters, last)]
 
 
 def refine(wing: Wing, aero: str, U: float, eta0: complex, tol: float = TOL,
@@ -153,14 +179,18 @@ def _line_roots(wing, aero, U, xs, imaginary: bool):
 
 
 def imaginary_axis_roots(wing: Wing, aero: str, omega_max: float, U: float = 0.0,
-                         n_scan: int = 5000) -> np.ndarray:
-    """ω > 0 (rad/s, ascending) with F(iω) = 0 up to ``omega_max``.
+                         n_scan: int = 5000, omega_min: float | None = None) -> np.ndarray:
+    """ω > 0 (rad/s, ascending) with F(iω) = 0 in [``omega_min``, ``omega_max``].
 
     Valid where F is real on the imaginary axis, i.e. at U = 0 for every model
-    (F is then a real function of η²).  The scan is geometric from 1e-6·ω_max
-    with ``n_scan`` points (relative spacing ~0.28 %), then Newton to 1e-13.
+    (F is then a real function of η²).  The scan is geometric from
+    ``omega_min`` (default 1e-6·ω_max) with ``n_scan`` points, then Newton to
+    1e-13.  Two roots inside one scan interval are invisible to it; callers
+    that must not miss any count them by the argument principle
+    (:func:`still_air_roots`).
     """
-    xs = np.geomspace(1e-6 * omega_max, omega_max, n_scan)
+    lo = 1e-6 * omega_max if omega_min is None else omega_min
+    xs = np.geomspace(lo, omega_max, n_scan)
     return _line_roots(wing, aero, U, xs, imaginary=True)
 
 
@@ -187,22 +217,32 @@ def _uniform_cantilever_guess(wing: Wing, n: int) -> float:
 def still_air_roots(wing: Wing, aero: str, n: int) -> np.ndarray:
     """The first ``n`` still-air (U = 0) frequencies ω (rad/s) of the model.
 
-    The sign-change scan cannot see two roots inside one scan interval, so the
-    argument principle counts the roots in a box around the axis; if the
-    counts differ, the box search (which resolves close pairs) takes over.
+    A sign-change scan of F(iω) (0.9 % spacing above 1e-3·ω_max) finds the
+    roots; it cannot see two roots inside one scan interval, nor roots below
+    its start, so the argument principle counts the roots in a box around the
+    axis down to 1e-6·ω_max, and if the counts differ the box search (which
+    resolves close pairs) takes over.  Cached per (wing, model, n): the
+    steady and quasi-steady loads vanish at U = 0, so they share one entry.
     """
+    key = "unsteady" if aero == "unsteady" else "steady"
+    return _still_air(wing, key, n).copy()
+
+
+@functools.lru_cache(maxsize=128)
+def _still_air(wing: Wing, aero: str, n: int) -> np.ndarray:
     omega_max = 2.0 * _uniform_cantilever_guess(wing, n)
     for _ in range(12):
-        w = imaginary_axis_roots(wing, aero, omega_max)
-        if len(w) >= n:
-            lo, hi = 1e-6 * omega_max, 0.5 * (w[n - 1] + (w[n] if len(w) > n else omega_max))
-            # still air is conservative: every root is on the imaginary axis, so a
-            # wide box (cheap to sample) holds exactly the axis roots below hi
-            box = (-0.25 * hi, 0.25 * hi, lo, hi)
-            z, d, ok = _contour(wing, aero, 0.0, box)
-            count = int(round(_winding(z, d)[0]))
-            if ok and count == n:
-                return w[:n]
+        w = imaginary_axis_roots(wing, aero, omega_max, n_scan=800, omega_min=1e-3 * omega_max)
+        lo = 1e-6 * omega_max
+        hi = 0.5 * (w[n - 1] + (w[n] if len(w) > n else omega_max)) if len(w) >= n else omega_max
+        # still air is conservative: every root is on the imaginary axis, so a
+        # wide box (cheap to sample) holds exactly the axis roots below hi
+        box = (-0.25 * hi, 0.25 * hi, lo, hi)
+        z, d, ok = _contour(wing, aero, 0.0, box)
+        count = int(round(_winding(z, d)[0]))
+        if len(w) >= n and ok and count == n:
+            return w[:n]
+        if count >= n or not ok:
             res = box_roots(wing, aero, 0.0, box)
             w = np.sort([r.eta.imag for r in res.roots])
             if len(w) >= n:

@@ -18,7 +18,7 @@ from scipy.linalg import expm
 from .aero import load_coefficients
 from .params import Wing
 
-__all__ = ["gammas", "spatial_roots", "basis_states", "state_matrix", "transfer"]
+__all__ = ["gammas", "spatial_roots", "end_state_matrix", "state_matrix", "transfer"]
 
 
 def gammas(wing: Wing, aero: str, eta, U: float):
@@ -35,6 +35,39 @@ def gammas(wing: Wing, aero: str, eta, U: float):
     return g1, g2, g3, g4
 
 
+_W3 = np.exp(2j * np.pi / 3)
+
+
+def _cubic_roots(a2, a1, a0):
+    """The three roots (N, 3) of x³ + a2 x² + a1 x + a0, vectorised.
+
+    Cardano gives the root of largest modulus accurately; the other two come
+    from the deflated quadratic with the product -a0/x1 (Vieta, no
+    cancellation) and one Newton step on the cubic polishes all three.  For
+    large batches this is ~10x cheaper than companion-matrix eigenvalues, with
+    smaller residuals (tests/test_exact_solution.py).
+    """
+    Q = (3 * a1 - a2 * a2) / 9
+    R = (9 * a2 * a1 - 27 * a0 - 2 * a2 ** 3) / 54
+    sq = np.sqrt(Q ** 3 + R * R)
+    W = np.where(np.abs(R + sq) >= np.abs(R - sq), R + sq, R - sq)
+    S = W ** (1 / 3)
+    with np.errstate(all="ignore"):
+        T = np.where(S != 0, -Q / S, 0)
+        x = np.stack([S + T, _W3 * S + T / _W3, S / _W3 + _W3 * T], -1) - (a2 / 3)[:, None]
+        x1 = np.take_along_axis(x, np.abs(x).argmax(-1)[:, None], -1)[:, 0]
+        c = np.where(x1 != 0, -a0 / x1, 0)             # product of the other two
+        b = a2 + x1                                     # minus their sum
+        d = np.sqrt(b * b - 4 * c)
+        q = np.where(np.abs(b + d) >= np.abs(b - d), -(b + d) / 2, -(b - d) / 2)
+        x = np.stack([x1, q, np.where(q != 0, c / q, 0)], -1)
+        A2, A1, A0 = a2[:, None], a1[:, None], a0[:, None]
+        p = ((x + A2) * x + A1) * x + A0
+        dp = (3 * x + 2 * A2) * x + A1
+        step = np.where(dp != 0, p / dp, 0)
+    return x - np.where(np.isfinite(step), step, 0)
+
+
 def spatial_roots(g1, g2, g3, g4):
     """Roots λ̂*_k of det M(λ̂) = 0 and their eigenvectors (model.md Eq. M20).
 
@@ -49,48 +82,48 @@ def spatial_roots(g1, g2, g3, g4):
     lam : (N, 3) complex, λ* = sqrt(λ̂*) with Re λ* ≥ 0
     vec : (N, 3, 2) complex, [A, B] per root
     """
-    g1, g2, g3, g4 = (np.atleast_1d(np.asarray(g, dtype=complex)) for g in (g1, g2, g3, g4))
-    n = g1.shape[0]
-    comp = np.zeros((n, 3, 3), dtype=complex)
-    comp[:, 0, 0] = g3
-    comp[:, 0, 1] = -g2
-    comp[:, 0, 2] = g2 * g3 - g1 * g4
-    comp[:, 1, 0] = 1.0
-    comp[:, 2, 1] = 1.0
-    lam_hat = np.linalg.eigvals(comp)
+    g1, g2, g3, g4 = (np.atleast_1d(np.asarray(g, dtype=complex))[:, None]
+                      for g in (g1, g2, g3, g4))
+    lam_hat = _cubic_roots(-g3[:, 0], g2[:, 0], (g1 * g4 - g2 * g3)[:, 0])
     lam = np.sqrt(lam_hat)               # principal branch: Re ≥ 0
-    G1, G2, G3, G4 = (g[:, None] for g in (g1, g2, g3, g4))
-    va = np.stack([np.broadcast_to(G4, lam_hat.shape), lam_hat - G3], axis=-1)
-    vb = np.stack([G2 + lam_hat ** 2, np.broadcast_to(-G1, lam_hat.shape)], axis=-1)
-    ra = np.abs(va).max(-1) / (np.abs(G4) + np.abs(lam_hat) + np.abs(G3))
-    rb = np.abs(vb).max(-1) / (np.abs(G2) + np.abs(lam_hat) ** 2 + np.abs(G1))
-    vec = np.where((ra >= rb)[..., None], va, vb)
-    big = np.take_along_axis(vec, np.abs(vec).argmax(-1)[..., None], -1)
-    return lam_hat, lam, vec / big
+    aa, ba = g4 + 0 * lam_hat, lam_hat - g3      # row [γ4, λ̂-γ3]
+    ab, bb = g2 + lam_hat ** 2, -g1 + 0 * lam_hat   # row [γ2+λ̂², -γ1]
+    ra = np.maximum(np.abs(aa), np.abs(ba)) / (np.abs(g4) + np.abs(lam_hat) + np.abs(g3))
+    rb = np.maximum(np.abs(ab), np.abs(bb)) / (np.abs(g2) + np.abs(lam_hat) ** 2 + np.abs(g1))
+    use_a = ra >= rb
+    A, B = np.where(use_a, aa, ab), np.where(use_a, ba, bb)
+    big = np.where(np.abs(A) >= np.abs(B), A, B)
+    with np.errstate(all="ignore"):
+        return lam_hat, lam, np.stack([A / big, B / big], axis=-1)
 
 
-def _states(lam, vec, sign):
-    """Scaled state [h, h', h'', h''', φ, φ'] of v·e^{±λ*y*} at its reference point."""
-    mu = sign * lam
-    A, B = vec[..., 0], vec[..., 1]
-    return np.stack([B, mu * B, mu ** 2 * B, mu ** 3 * B, A, mu * A], axis=-2)
+#: d/dy* of e^{-λy*} flips the sign of the odd derivatives in [h, h', h'', h''', φ, φ']
+_ODD = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])[None, :, None]
 
 
-def basis_states(lam, vec, ell: float):
-    """States at y* = 0 and y* = ℓ* of the six scaled basis functions of a segment.
+def end_state_matrix(lam, vec, ell1: float, ell2: float) -> np.ndarray:
+    """S (N, 24, 12): the end states s1(0), s1(ℓ1*), s2(0), s2(ℓ2*) (rows, 6
+    each) of the 12 scaled basis functions (columns, 6 per segment).
 
-    Columns 0–2 are v_k e^{λ*_k (y*-ℓ*)}, columns 3–5 are v_k e^{-λ*_k y*}
-    (Re λ* ≥ 0), so every entry is bounded by the eigenvector entries: nothing
-    overflows however stiff the wing (model.md §4.3).
-
-    Returns S0, Sl : (N, 6, 6) complex.
+    Columns 0–2 of a segment are v_k e^{λ*_k (y*-ℓ*)}, columns 3–5 are
+    v_k e^{-λ*_k y*} (Re λ* ≥ 0), so every entry is bounded by the eigenvector
+    entries: nothing overflows however stiff the wing (model.md §4.3).
+    The off-diagonal blocks (one segment's states in the other's columns) are 0.
     """
-    decay = np.exp(-lam * ell)[:, None, :]         # |.| ≤ 1
-    wp = _states(lam, vec, +1.0)                     # (N, 6, 3)
-    wm = _states(lam, vec, -1.0)
-    S0 = np.concatenate([wp * decay, wm], axis=-1)
-    Sl = np.concatenate([wp, wm * decay], axis=-1)
-    return S0, Sl
+    A, B = vec[..., 0][:, None, :], vec[..., 1][:, None, :]
+    mu = lam[:, None, :]
+    mu2 = mu * mu
+    wp = np.concatenate([B, mu * B, mu2 * B, mu2 * mu * B, A, mu * A], axis=1)   # (N, 6, 3)
+    wm = wp * _ODD
+    S = np.zeros((lam.shape[0], 24, 12), dtype=complex)
+    for seg, ell in ((0, ell1), (1, ell2)):
+        decay = np.exp(-lam * ell)[:, None, :]          # |.| ≤ 1
+        r, c = 12 * seg, 6 * seg
+        S[:, r:r + 6, c:c + 3] = wp * decay              # at y* = 0
+        S[:, r:r + 6, c + 3:c + 6] = wm
+        S[:, r + 6:r + 12, c:c + 3] = wp                 # at y* = ℓ*
+        S[:, r + 6:r + 12, c + 3:c + 6] = wm * decay
+    return S
 
 
 def state_matrix(g1, g2, g3, g4):

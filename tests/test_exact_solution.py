@@ -131,3 +131,33 @@ def test_conjugate_symmetry_of_F():
     for aero in ("steady", "quasi_steady", "unsteady"):
         assert _same_log(characteristic(wing, aero, eta.conj(), 22.0),
                          characteristic(wing, aero, eta, 22.0).conj(), 1e-9)
+
+
+def test_closed_form_cubic_against_companion_eigenvalues():
+    """The closed-form spatial roots (Cardano + deflation + one Newton step)
+    against LAPACK's companion-matrix eigenvalues, over coefficients spanning
+    twelve decades: the same roots, with residuals no larger than LAPACK's.
+    (The plain Cardano formula fails this: it loses all digits of the small
+    root when the roots' moduli differ by ~1e6.)"""
+    from foldwing_core.spatial import _cubic_roots
+    rng = np.random.default_rng(7)
+    n = 20000
+    g1, g2, g3, g4 = ((rng.normal(size=n) + 1j * rng.normal(size=n)) * 10 ** rng.uniform(-6, 6, n)
+                      for _ in range(4))
+    a2, a1, a0 = -g3, g2, g1 * g4 - g2 * g3
+    ours = _cubic_roots(a2, a1, a0)
+    comp = np.zeros((n, 3, 3), complex)
+    comp[:, 0] = np.stack([-a2, -a1, -a0], -1)
+    comp[:, 1, 0] = comp[:, 2, 1] = 1.0
+    ref = np.linalg.eigvals(comp)
+
+    def rel_residual(x):
+        A2, A1, A0 = a2[:, None], a1[:, None], a0[:, None]
+        p = ((x + A2) * x + A1) * x + A0
+        size = np.abs(x) ** 3 + np.abs(A2 * x * x) + np.abs(A1 * x) + np.abs(A0)
+        return np.abs(p) / size
+    assert rel_residual(ours).max() <= max(rel_residual(ref).max(), 1e-13)
+    # every LAPACK root has a partner among ours, to the conditioning of the root
+    dist = np.abs(ref[:, :, None] - ours[:, None, :]).min(-1)
+    assert np.quantile(dist / np.abs(ref), 0.999) < 1e-12
+    assert (dist / np.abs(ref).max(-1, keepdims=True)).max() < 1e-12
