@@ -27,10 +27,10 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .aero import check_model
-from .boundary import characteristic_tm
+from .boundary import characteristic, characteristic_tm
 from .loci import Loci, loci
 from .params import Wing
-from .solve import _check_n, refine
+from .solve import _check_n, refine, refine_many
 
 __all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed"]
 
@@ -127,6 +127,56 @@ def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
     return brentq(g, us[i], us[i + 1], xtol=1e-12 * us[i + 1], rtol=1e-14)
 
 
+def _axis_extremum(wing, U, w0, ref):
+    """Stationary point ω* (rad/s) near ``w0`` of g(ω) = F(iω; U)·e^{-ref},
+    real on the axis for the steady model, and g(ω*).  Newton on g' with
+    central differences; returns (ω*, g(ω*), converged)."""
+    w = w0
+    for _ in range(30):
+        d = 1e-4 * w
+        f = characteristic(wing, "steady", 1j * np.array([w - d, w, w + d]), U)
+        g = np.cos(f.imag) * np.exp(np.clip(f.real - ref, -700, 700))
+        g1 = (g[2] - g[0]) / (2 * d)
+        g2 = (g[2] - 2 * g[1] + g[0]) / (d * d)
+        step = -g1 / g2 if g2 != 0 else 0.0
+        if not math.isfinite(step):
+            return w, g[1], False
+        step = max(min(step, 0.05 * w), -0.05 * w)
+        # g(ω*) from the parabola through the three samples: exact to O(step³)
+        g_star = g[1] + 0.5 * g1 * step
+        w += step
+        if abs(step) <= 1e-10 * w:
+            return w, g_star, True
+    return w, g_star, False
+
+
+def _coalescence(wing, Ua, ea, Ub, eb):
+    """Steady model: the speed in (Ua, Ub) where two imaginary-axis roots meet
+    (flutter onset, or its end when they part again), to RTOL.
+
+    Below the meeting speed the pair is iω1, iω2 and the real function
+    g(ω) = F(iω) has an extremum between them of the sign opposite to its
+    sign outside; above it the extremum has not reached zero.  So the
+    extremum's value h(U) changes sign exactly at the double root, linearly
+    in U: Brent's method on h, with the extremum found afresh (Newton on g')
+    at each speed.  Returns (U, iω*, converged) or None without a sign change.
+    """
+    w0 = abs(eb.imag) if eb.imag != 0 else abs(ea.imag)
+    ref = characteristic(wing, "steady", np.array([1j * w0]), Ua)[0].real
+    found = {}
+
+    def h(U):
+        w, g, c = _axis_extremum(wing, U, w0, ref)
+        found[U] = (w, c)
+        return g
+    ha, hb = h(Ua), h(Ub)
+    if not (ha * hb < 0 and found[Ua][1] and found[Ub][1]):
+        return None
+    U = brentq(h, Ua, Ub, xtol=RTOL * 0.01 * Ub, rtol=1e-12)
+    w, c = found.get(U) or found[min(found, key=lambda u: abs(u - U))]
+    return U, 1j * w, c
+
+
 def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float):
     """Speed in (Ua, Ub) where a mode changes stability, to RTOL; η there and
     whether its final Newton converged."""
@@ -137,17 +187,20 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float):
         if starts_extra:      # near a coalescence, look on both sides of the axis
             off = abs(eb.real - ea.real) + 1e-3 * abs(eb)
             starts += [complex(off, start.imag), complex(-off, start.imag)]
-        best = None
-        for s0 in starts:
-            r = refine(wing, aero, U, s0, atol=atol)
-            e = r.eta if r.eta.imag >= 0 else r.eta.conjugate()
-            if best is None or (r.converged and (_state(np.array([e]), aero)[0] == 1
-                                                 or not best[1])):
-                best = (e, r.converged)
-                if _state(np.array([e]), aero)[0] == 1:
-                    break
-        return best
+        # every start in one vectorised Newton; prefer a converged unstable root
+        rs = refine_many(wing, aero, U, starts, atol=atol)
+        es = np.array([r.eta if r.eta.imag >= 0 else r.eta.conjugate() for r in rs])
+        conv = np.array([r.converged for r in rs])
+        unstable = _state(es, aero) == 1
+        for pick in (conv & unstable, conv, np.ones(len(rs), bool)):
+            if pick.any():
+                j = int(np.argmax(pick))
+                return es[j], bool(conv[j])
 
+    if aero == "steady":
+        hit = _coalescence(wing, Ua, ea, Ub, eb)
+        if hit is not None:
+            return hit
     lo, hi = Ua, Ub
     clean = (ea.real < -NEUTRAL * abs(ea)) if rising else (ea.real > NEUTRAL * abs(ea))
     if clean and aero != "steady":
@@ -170,12 +223,17 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float):
 
 
 def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
-            du: float | None = None) -> FlutterResult:
+            du: float | None = None, first_only: bool = False) -> FlutterResult:
     """Flutter or divergence speed of ``wing`` with model ``aero`` up to ``u_max`` m/s.
 
     The first ``n_modes`` still-air modes are tracked on a grid of spacing
     ``du`` (default u_max/100) and every change of stability is refined.
     See the module docstring for the definitions.
+
+    ``first_only``: stop tracking at the first flutter onset (all that a
+    flutter boundary needs); ``intervals`` and ``loci`` then end there, the
+    divergence speed is still searched up to ``u_max``.  The flutter result
+    is the same as without it.
     """
     check_model(aero)
     n_modes = _check_n(n_modes)
@@ -189,11 +247,33 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
     if not (math.isfinite(du) and 0 < du <= u_max):
         raise ValueError(f"du = {du!r} is out of range; allowed range (0, u_max] m/s")
     speeds = np.linspace(0.0, u_max, int(math.ceil(u_max / du)) + 1)
-    lc = loci(wing, aero, speeds, n_modes)
+
+    def onset_seen(rows):
+        # an oscillatory mode just turned unstable (not one unstable from 0+)
+        if len(rows) < 3:
+            return False
+        now, before = _state(rows[-1], aero), _state(rows[-2], aero)
+        return bool(np.any((now == 1) & (before != 1)
+                           & (rows[-1].imag > NEUTRAL * np.abs(rows[-1]))))
+    lc = loci(wing, aero, speeds, n_modes, stop=onset_seen if first_only else None)
+    speeds = lc.speeds
     eta = lc.eta
     ok = bool(lc.converged.all())
     atol = 1e-10 * abs(eta[0]).min()          # for roots through η = 0
     intervals, from_zero = [], []
+    memo = {}
+
+    def crossing(i, k, rising):
+        # the two modes of one pair (mirror images ±σ + iω in the steady
+        # model, or both on the upper root of a merged pair) cross together
+        key = (i, rising) + tuple(np.round(np.abs([eta[i - 1, k].real, eta[i - 1, k].imag,
+                                                   eta[i, k].real, eta[i, k].imag])
+                                           / abs(eta[i, k]), 9))
+        if key not in memo:
+            memo[key] = _refine_crossing(wing, aero, speeds[i - 1], eta[i - 1, k],
+                                         speeds[i], eta[i, k], rising, atol)
+        return memo[key]
+
     for k in range(n_modes):
         st = _state(eta[:, k], aero)
         onset = None
@@ -202,13 +282,11 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
             onset = (0.0, eta[0, k])
         for i in range(1, len(speeds)):
             if st[i] == 1 and st[i - 1] != 1 and i > 1:
-                U, e, c = _refine_crossing(wing, aero, speeds[i - 1], eta[i - 1, k],
-                                           speeds[i], eta[i, k], True, atol)
+                U, e, c = crossing(i, k, True)
                 ok &= c
                 onset = (U, e)
             elif st[i] != 1 and st[i - 1] == 1 and onset is not None:
-                U, _, c = _refine_crossing(wing, aero, speeds[i - 1], eta[i - 1, k],
-                                           speeds[i], eta[i, k], False, atol)
+                U, _, c = crossing(i, k, False)
                 ok &= c
                 intervals.append(Interval(k, float(onset[0]), float(U), float(onset[1].imag / (2 * math.pi))))
                 onset = None
@@ -218,6 +296,9 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
     # a growing real root (static, through η = 0) is divergence, not flutter
     flutter_ivs = [iv for iv in intervals if iv.frequency_onset > 0
                    and not (iv.onset == 0.0 and iv.mode in from_zero)]
+    if first_only and not flutter_ivs and speeds[-1] < u_max:
+        # the onset that stopped tracking refined to a real root: track it all
+        return flutter(wing, aero, u_max, n_modes, du)
     U_D = divergence_speed(wing, u_max)
     U_F = flutter_ivs[0].onset if flutter_ivs else float("nan")
     flag = "ok" if ok else "some eigenvalues did not converge; see loci.converged"

@@ -24,6 +24,9 @@ from .solve import SolverError, _check_n, _check_speed, _newton, eigenvalues, st
 
 __all__ = ["Loci", "loci", "Tracker"]
 
+#: Newton iterations per continuation step (see Tracker._try)
+NEWTON_ITER = 25
+
 
 @dataclass(frozen=True)
 class Loci:
@@ -110,13 +113,29 @@ class Tracker:
             gaps[k] = min(others) if others else abs(eta[k])
         return np.maximum(gaps, 1e-6 * np.abs(eta).max())
 
-    def _try(self, U, pred, starts=None, strict=True):
-        """Newton for every mode from ``starts``; ``ok`` per mode says it is
-        accepted (converged, distinct and — if ``strict`` — close to its
-        prediction and correlated with its previous shape)."""
+    def _try(self, U, pred, starts=None, strict=True, base=None):
+        """Newton for every mode from ``starts`` — or, given a previous trial
+        ``base``, only for the modes it did not accept; ``ok`` per mode says
+        it is accepted (converged, distinct and — if ``strict`` — close to its
+        prediction and correlated with its previous shape).
+
+        Newton gets NEWTON_ITER iterations: from a good prediction it needs
+        two; a mode that needs many more is on the wrong root or the step is
+        too long, and a shorter step is cheaper than more iterations."""
         starts = pred if starts is None else starts
+        if base is None:
+            solve = np.arange(len(pred))
+            eta, conv, sig = np.empty(len(pred), complex), np.empty(len(pred), bool), [None] * len(pred)
+        else:
+            solve = np.nonzero(~base[2])[0]
+            eta, conv, sig = base[0].copy(), base[1].copy(), list(base[3])
         atol = 1e-10 * abs(self.eta0_scale)
-        eta, conv, _, _, D, S = _newton(self.wing, self.aero, U, starts, maxiter=25, atol=atol)
+        e, c, _, _, D, S = _newton(self.wing, self.aero, U, starts[solve],
+                                   maxiter=NEWTON_ITER, atol=atol)
+        eta[solve], conv[solve] = e, c
+        # the signature from the last Newton evaluation, within one step of the root
+        for k, q in zip(solve, _signature(D, S)[0]):
+            sig[k] = q
         gaps = self._gaps(pred)
         move = np.abs(eta - pred)
         ok = conv & ((move <= 0.5 * gaps) | (not strict))
@@ -126,18 +145,17 @@ class Tracker:
             for j in range(i):
                 if abs(eta[i] - eta[j]) <= 1e-7 * abs(eta[i]):
                     ok[i] = ok[j] = False
-        # the signature from the last Newton evaluation, within one step of the root
-        sig = list(_signature(D, S)[0])
         if ok.all() and strict:
             for k in range(len(eta)):
                 if _mac(sig[k], self.sig[k]) < 0.8 and move[k] > 1e-3 * gaps[k]:
                     ok[k] = False
         return eta, conv, ok, sig
 
-    def _split(self, U, pred, ok):
-        """Restart failed modes off their line of collision (a pair meeting on the
-        imaginary axis leaves it as ±σ + iω; one meeting on the real axis as σ ± iω)."""
-        bad = np.nonzero(~ok)[0]
+    def _split(self, U, pred, trial):
+        """Restart the modes ``trial`` failed off their line of collision (a
+        pair meeting on the imaginary axis leaves it as ±σ + iω; one meeting on
+        the real axis as σ ± iω); the accepted modes are kept."""
+        bad = np.nonzero(~trial[2])[0]
         gaps = self._gaps(pred)
         for direction in (1.0, 1j):
             for sgn in (1.0, -1.0):
@@ -146,9 +164,9 @@ class Tracker:
                 for k in bad:
                     starts[k] = pred[k] + side * direction * 0.05 * gaps[k]
                     side = -side
-                trial = self._try(U, pred, starts, strict=False)
-                if trial[2].all():
-                    return trial
+                out = self._try(U, pred, starts, strict=False, base=trial)
+                if out[2].all():
+                    return out
         return None
 
     def _reseed(self, U, pred, trial):
@@ -193,7 +211,7 @@ class Tracker:
                 pred = self._predict(U)
                 trial = self._try(U, pred)
                 if not trial[2].all():
-                    trial = self._split(U, pred, trial[2]) or trial
+                    trial = self._split(U, pred, trial) or trial
                 if trial[2].all() or h <= h_min:
                     break
                 h *= 0.5
@@ -211,11 +229,14 @@ class Tracker:
         return self.eta
 
 
-def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = None) -> Loci:
+def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = None,
+         stop=None) -> Loci:
     """Track the first ``n_modes`` still-air modes over ``speeds`` (m/s, ascending, ≥ 0).
 
     ``h_max`` bounds the continuation step (default: the largest requested
-    spacing, and at most 2 % of the last speed).
+    spacing, and at most 2 % of the last speed).  ``stop(eta)``, if given, is
+    called with the rows tracked so far (i+1, n_modes); when it returns True
+    tracking ends and the loci end at that speed.
     """
     check_model(aero)
     n_modes = _check_n(n_modes)
@@ -234,4 +255,7 @@ def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = 
         # conjugate is the root in the upper half-plane that the paper plots
         out[i] = np.where(eta.imag < 0, eta.conj(), eta)
         conv[i] = tr.converged
+        if stop is not None and stop(out[:i + 1]):
+            speeds, out, conv = speeds[:i + 1], out[:i + 1], conv[:i + 1]
+            break
     return Loci(aero, speeds, out, conv, tr.steps, tr.halvings)

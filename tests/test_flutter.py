@@ -106,3 +106,35 @@ def test_every_unstable_interval_has_onset_and_end():
     assert r.speed == pytest.approx(15.3143, abs=1e-3)
     # every crossing refined: the mode is neutral at both ends
     assert all(iv.end is None or iv.end > iv.onset for iv in r.intervals)
+
+
+@pytest.mark.parametrize("aero", ["steady", "quasi_steady", "unsteady"])
+def test_first_only_gives_the_same_flutter_point(aero):
+    """Stopping the loci at the first onset (what the Fig. 7 sweep uses)
+    changes nothing in the flutter point, and tracks less.  ψ = 90° covers the
+    quasi-steady mode unstable from 0+, which must not stop the tracking."""
+    for psi in (0.0, 0.9, math.pi / 2):
+        full = flutter(presets.duke(psi), aero, u_max=60.0, du=1.0)
+        first = flutter(presets.duke(psi), aero, u_max=60.0, du=1.0, first_only=True)
+        assert (first.kind, first.mode) == (full.kind, full.mode)
+        assert first.speed == full.speed and first.frequency == full.frequency
+        assert first.divergence_speed == full.divergence_speed
+        assert first.unstable_from_zero == full.unstable_from_zero
+        assert len(first.loci.speeds) <= len(full.loci.speeds)
+        if full.kind == "flutter":
+            assert first.loci.speeds[-1] < full.speed + 1.0 + 1e-9
+
+
+def test_steady_coalescence_is_a_double_root_on_the_axis():
+    """The steady onset is where two imaginary-axis roots meet: F and dF/dω
+    vanish together there (checked on the real function F(iω) by differences)."""
+    from foldwing_core.boundary import characteristic
+    r = flutter(presets.duke(0.0), "steady", u_max=20.0, du=1.0)
+    w = r.eta.imag
+    assert abs(r.eta.real) <= 1e-6 * w
+    d = 1e-3 * w
+    f = characteristic(presets.duke(0.0), "steady", 1j * np.array([w - d, w, w + d]), r.speed)
+    g = np.cos(f.imag) * np.exp(f.real - f.real.max())
+    # a double root: g(w ± d) ≈ g''d²/2 on both sides with the same sign, g(w) ≈ 0
+    assert g[0] * g[2] > 0
+    assert abs(g[1]) < 1e-4 * abs(g[0])
