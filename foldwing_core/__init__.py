@@ -15,9 +15,9 @@ from .flutter import FlutterResult, Interval, divergence_speed, flutter
 from .loci import Loci, loci
 from .modes import ModeShape, mode_shape
 from .params import Wing, from_plate
-from .solve import SolverError, eigenvalues, natural_frequencies, residual
+from .solve import SolverError, SolverTimeout, eigenvalues, natural_frequencies, residual
 
 __all__ = ["presets", "MODELS", "theodorsen", "Wing", "from_plate", "natural_frequencies",
            "eigenvalues", "loci", "Loci", "flutter", "FlutterResult", "Interval",
            "divergence_speed", "mode_shape", "ModeShape", "flutter_boundary",
-           "FlutterBoundary", "SolverError", "residual", "__version__"]
+           "FlutterBoundary", "SolverError", "SolverTimeout", "residual", "__version__"]

@@ -36,27 +36,29 @@ class FlutterBoundary:
 
 
 def _one(args) -> FlutterResult:
-    wing, aero, psi, u_max, n_modes, du, first_only = args
+    wing, aero, psi, u_max, n_modes, du, first_only, time_budget = args
     return flutter(wing.replace(psi=psi), aero, u_max=u_max, n_modes=n_modes, du=du,
-                   first_only=first_only)
+                   first_only=first_only, time_budget=time_budget)
 
 
 def flutter_boundary(wing: Wing, aero: str, fold_angles, u_max: float = 100.0,
                      n_modes: int = 6, du: float | None = None,
-                     processes: int | None = 1, first_only: bool = False) -> FlutterBoundary:
+                     processes: int | None = 1, first_only: bool = False,
+                     time_budget: float | None = None) -> FlutterBoundary:
     """:func:`~foldwing_core.flutter.flutter` at each fold angle (rad, in [0, π/2]).
 
     ``processes`` > 1 spreads the angles over a process pool (each angle is
     independent); 1 runs them in this process.  ``first_only`` is passed on:
     the boundary is the same, the per-angle results stop at the first flutter
-    onset (faster: nothing beyond it is tracked).
+    onset (faster: nothing beyond it is tracked).  ``time_budget`` (s)
+    bounds each angle's flutter() call.
     """
     check_model(aero)
     psis = np.atleast_1d(np.asarray(fold_angles, dtype=float))
     for p in psis:
         if not (0.0 <= p <= math.pi / 2):
             raise ValueError(f"fold_angles contains {p!r} rad; allowed range [0, pi/2]")
-    jobs = [(wing, aero, float(p), u_max, n_modes, du, first_only) for p in psis]
+    jobs = [(wing, aero, float(p), u_max, n_modes, du, first_only, time_budget) for p in psis]
     if processes is not None and processes > 1 and len(jobs) > 1:
         from concurrent.futures import ProcessPoolExecutor
         with ProcessPoolExecutor(processes) as pool:

@@ -28,6 +28,7 @@ from scipy.optimize import brentq
 
 from .aero import check_model
 from .boundary import characteristic, characteristic_tm
+from .budget import budgeted
 from .loci import Loci, loci
 from .params import Wing
 from .solve import _check_n, refine, refine_many
@@ -222,6 +223,7 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float):
     return U, e, c
 
 
+@budgeted
 def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
             du: float | None = None, first_only: bool = False) -> FlutterResult:
     """Flutter or divergence speed of ``wing`` with model ``aero`` up to ``u_max`` m/s.
@@ -233,7 +235,8 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
     ``first_only``: stop tracking at the first flutter onset (all that a
     flutter boundary needs); ``intervals`` and ``loci`` then end there, the
     divergence speed is still searched up to ``u_max``.  The flutter result
-    is the same as without it.
+    is the same as without it.  ``time_budget`` (s) bounds the whole call,
+    as for :func:`~foldwing_core.solve.eigenvalues`.
     """
     check_model(aero)
     n_modes = _check_n(n_modes)

@@ -20,6 +20,7 @@ import numpy as np
 from .aero import check_model
 from .modes import _signature, end_states
 from .params import Wing
+from .budget import SolverTimeout, budgeted
 from .solve import SolverError, _check_n, _check_speed, _newton, eigenvalues, still_air_roots
 
 __all__ = ["Loci", "loci", "Tracker"]
@@ -176,6 +177,8 @@ class Tracker:
         eta, conv, ok, _ = trial
         try:
             cands = list(eigenvalues(self.wing, self.aero, U, len(pred) + 4))
+        except SolverTimeout:
+            raise
         except (SolverError, ValueError):
             return None
         eta = eta.copy()
@@ -229,6 +232,7 @@ class Tracker:
         return self.eta
 
 
+@budgeted
 def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = None,
          stop=None) -> Loci:
     """Track the first ``n_modes`` still-air modes over ``speeds`` (m/s, ascending, ≥ 0).
@@ -236,7 +240,8 @@ def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = 
     ``h_max`` bounds the continuation step (default: the largest requested
     spacing, and at most 2 % of the last speed).  ``stop(eta)``, if given, is
     called with the rows tracked so far (i+1, n_modes); when it returns True
-    tracking ends and the loci end at that speed.
+    tracking ends and the loci end at that speed.  ``time_budget`` (s) as
+    for :func:`~foldwing_core.solve.eigenvalues`.
     """
     check_model(aero)
     n_modes = _check_n(n_modes)

@@ -20,19 +20,17 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq
 
+from . import budget
 from .aero import check_model
+from .budget import SolverError, SolverTimeout, budgeted
 from .boundary import _log_f, _with_fallback, boundary_matrix, characteristic
 from .params import Wing
 
 __all__ = ["Root", "refine", "refine_many", "residual", "imaginary_axis_roots", "real_axis_roots",
            "box_roots", "grid_roots", "eigenvalues", "natural_frequencies",
-           "SolverError", "search_box"]
+           "SolverError", "SolverTimeout", "search_box"]
 
 TOL = 1e-10
-
-
-class SolverError(RuntimeError):
-    """The solver could not do what was asked (the message says why)."""
 
 
 @dataclass(frozen=True)
@@ -78,6 +76,7 @@ def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: in
     step_prev = np.zeros(n, complex)
     active = np.arange(n)
     for it in range(1, maxiter + 1):
+        budget.check()
         e = eta[active]
         m = e.size
         scale = np.maximum(np.abs(e), 1e-3)
@@ -251,8 +250,10 @@ def _still_air(wing: Wing, aero: str, n: int) -> np.ndarray:
     raise SolverError(f"found only {len(w)} of n = {n} still-air modes below {omega_max:g} rad/s")
 
 
+@budgeted
 def natural_frequencies(wing: Wing, n: int = 6) -> np.ndarray:
-    """The first ``n`` natural frequencies in vacuo (Hz): structure only, no air."""
+    """The first ``n`` natural frequencies in vacuo (Hz): structure only, no air.
+    ``time_budget`` (s) as for :func:`eigenvalues`."""
     n = _check_n(n)
     return still_air_roots(wing.replace(rho_inf=0.0), "steady", n) / (2 * math.pi)
 
@@ -288,6 +289,7 @@ def _contour(wing, aero, U, corners, n0=24, max_pts=8000):
         bad = np.nonzero((jump > math.pi / 4) | (np.abs(d.real) > 1.0))[0]
         if len(bad) == 0 or len(z) > max_pts:
             break
+        budget.check()
         mid = 0.5 * (z[bad] + z[bad + 1])
         fm = characteristic(wing, aero, mid, U)
         z = np.insert(z, bad + 1, mid)
@@ -435,7 +437,11 @@ def grid_roots(wing: Wing, aero: str, U: float, box, nx: int, ny: int) -> np.nda
     xs = np.linspace(x0, x1, nx)
     ys = np.linspace(y0, y1, ny)
     Z = xs[None, :] + 1j * ys[:, None]
-    f = characteristic(wing, aero, Z.ravel(), U).reshape(Z.shape)
+    f = np.empty(Z.shape, complex)
+    rows = max(1, 20000 // nx)                  # bounded memory: ~20k points a call
+    for j in range(0, ny, rows):
+        budget.check()
+        f[j:j + rows] = characteristic(wing, aero, Z[j:j + rows].ravel(), U).reshape(-1, nx)
     cr, ci = np.cos(f.imag), np.sin(f.imag)          # signs of Re F and Im F
     def changes(s):
         c = np.stack([s[:-1, :-1], s[1:, :-1], s[:-1, 1:], s[1:, 1:]])
@@ -462,6 +468,7 @@ def search_box(wing: Wing, aero: str, n: int, scale: float = 1.0):
     return (-top, top, 1e-3 * top, top)
 
 
+@budgeted
 def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
                 method: str = "argument", full: bool = False):
     """The ``n`` eigenvalues η (rad/s) of lowest frequency at airspeed ``speed``.
@@ -484,6 +491,9 @@ def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
         paper's zero-contour grid scan (400 × 400 cells, accuracy ~ cell size).
     full : bool
         Also return the :class:`BoxResult` (rejected candidates, counts).
+    time_budget : float, optional
+        Seconds this call may take (default ``budget.DEFAULT``, 120 s;
+        ``math.inf``: unbounded); past it :class:`SolverTimeout` is raised.
 
     Returns
     -------

@@ -1,12 +1,19 @@
 """Property-based checks of the core over random wings (hypothesis)."""
 import math
+import time
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from foldwing_core import Wing, eigenvalues, natural_frequencies, presets
+from foldwing_core import (SolverTimeout, Wing, eigenvalues, flutter, flutter_boundary, loci,
+                           natural_frequencies, presets)
 from foldwing_core.solve import residual
+
+#: budget for each random case, s, and the overrun allowed past it: one solver
+#: iteration (~1 ms) plus a scheduling hiccup on a loaded 2-core machine
+BUDGET, OVERRUN = 20.0, 2.0
 
 BASE = presets.duke()
 
@@ -23,7 +30,15 @@ wings = st.builds(
 @given(wing=wings, aero=st.sampled_from(["steady", "quasi_steady", "unsteady"]),
        speed=st.floats(0.0, 20.0))
 def test_roots_have_small_residual_and_conjugates(wing, aero, speed):
-    eta = eigenvalues(wing, aero, speed, 3)
+    """Never hangs: returns within the budget or says it ran out."""
+    t0 = time.monotonic()
+    try:
+        eta = eigenvalues(wing, aero, speed, 3, time_budget=BUDGET)
+    except SolverTimeout as exc:
+        assert "time_budget" in str(exc)
+        return
+    finally:
+        assert time.monotonic() - t0 < BUDGET + OVERRUN
     assert np.all(eta.imag >= 0) and np.all(np.isfinite(eta))
     assert residual(wing, aero, speed, eta).max() < 1e-8
     off_cut = (eta.imag > 0) | (eta.real > 0)     # the unsteady model's cut is η < 0
@@ -58,3 +73,44 @@ def test_invalid_wings_raise_value_error_naming_the_field(field, value):
     assert isinstance(w, Wing)
     x = getattr(w, field)
     assert (math.isfinite(x) or (field == "k" and x == math.inf))
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(wing=wings, aero=st.sampled_from(["steady", "quasi_steady", "unsteady"]))
+def test_flutter_search_never_hangs(wing, aero):
+    t0 = time.monotonic()
+    try:
+        r = flutter(wing, aero, u_max=40.0, du=2.0, time_budget=BUDGET)
+    except SolverTimeout:
+        pass
+    else:
+        assert r.kind in ("flutter", "divergence", "none")
+    assert time.monotonic() - t0 < BUDGET + OVERRUN
+
+
+@pytest.mark.parametrize("call", [
+    lambda b: eigenvalues(presets.duke(0.5), "unsteady", 20.0, 6, time_budget=b),
+    lambda b: natural_frequencies(presets.goland(), 6, time_budget=b),
+    lambda b: loci(presets.duke(0.5), "unsteady", np.linspace(0, 40, 81), 6, time_budget=b),
+    lambda b: flutter(presets.duke(0.5), "steady", u_max=60.0, time_budget=b),
+    lambda b: flutter_boundary(presets.duke(), "unsteady", [0.0, 0.5], time_budget=b),
+])
+def test_time_budget_stops_the_call_with_a_clear_error(call):
+    """A budget far below the call's cost stops it within ~one iteration,
+    naming the call and the parameter (nested calls, e.g. the tracker's
+    global reseed, must not swallow it)."""
+    from foldwing_core.solve import _still_air
+    _still_air.cache_clear()                 # a cached answer would need no time
+    t0 = time.monotonic()
+    with pytest.raises(SolverTimeout, match=r"\(\) exceeded its time budget of 0\.002 s \(time_budget"):
+        call(0.002)
+    assert time.monotonic() - t0 < 0.5
+
+
+@pytest.mark.parametrize("bad", [0, -1.0, float("nan"), "soon", None])
+def test_invalid_time_budget_is_a_value_error_naming_it(bad):
+    if bad is None:             # None means the default budget: accepted
+        assert len(eigenvalues(presets.duke(), "steady", 0.0, 2, time_budget=None)) == 2
+        return
+    with pytest.raises(ValueError, match=r"^time_budget = .* allowed range \(0, inf\] s"):
+        eigenvalues(presets.duke(), "steady", 0.0, 2, time_budget=bad)
