@@ -301,7 +301,7 @@ def run_modes(args) -> Report:
     for deg in degs:
         w = _at(wing, deg)
         vac = w.replace(rho_inf=0.0)
-        for k, f in enumerate(natural_frequencies(w, args.n)):
+        for k, f in enumerate(natural_frequencies(w, args.n, time_budget=args.time_budget)):
             # U = 0 in vacuo: the structure's own mode, whatever the model
             ms = mode_shape(vac, "steady", 0.0, 2j * math.pi * f)
             rows.append(dict(fold_angle_deg=float(deg), mode=k, frequency_hz=float(f),
@@ -335,7 +335,8 @@ def run_eig(args) -> Report:
     for deg in degs:
         w = _at(wing, deg)
         for aero in _models(args):
-            etas, box = eigenvalues(w, aero, args.speed, args.n, full=True)
+            etas, box = eigenvalues(w, aero, args.speed, args.n, full=True,
+                                     time_budget=args.time_budget)
             res = residual(w, aero, args.speed, etas)
             for k, (e, r) in enumerate(zip(etas, res)):
                 zeta = -e.real / abs(e) + 0.0 if e != 0 else float("nan")   # +0.0: no -0.0
@@ -394,7 +395,7 @@ def run_loci(args) -> Report:
     bar = _progress(args, len(_models(args)), "loci")
     tracked = {}
     for aero in _models(args):
-        tracked[aero] = loci(w, aero, speeds, args.n)
+        tracked[aero] = loci(w, aero, speeds, args.n, time_budget=args.time_budget)
         bar.update()
     bar.close()
     if args.plot:
@@ -458,7 +459,8 @@ def _sweep(args, wing, degs, models) -> dict:
         for i in range(0, len(psis), step):
             parts.append(flutter_boundary(wing, aero, psis[i:i + step], u_max=args.u_max,
                                           n_modes=args.n, du=args.du,
-                                          processes=args.processes))
+                                          processes=args.processes,
+                                          time_budget=args.time_budget))
             bar.update(len(parts[-1].psi))
         out[aero] = _join(aero, parts)
     bar.close()
@@ -769,6 +771,9 @@ def _common() -> argparse.ArgumentParser:
                    help="fold angle ψ in DEGREES: 30, 0,30,60 or 0:90:5 (stop included); "
                         "default: the wing's own")
     c.add_argument("--n", type=int, default=6, help="number of modes (1-60, default 6)")
+    c.add_argument("--time-budget", type=float, default=None, metavar="S",
+                   help="seconds each solver call may take before it stops with an error "
+                        "(default 120; inf for none)")
     c.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     c.add_argument("--csv", metavar="FILE", help="also write the result table to FILE")
     return c

@@ -466,3 +466,13 @@ def test_session_tools_are_reached_through_foldwing(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
     assert main(["mcap", "bogus"]) == 2
     assert "usage: foldwing mcap {recover,info}" in capsys.readouterr().err
+
+
+def test_time_budget_error_is_one_line():
+    r = run("flutter", "--fold-angle", "30", "--time-budget", "0.01")
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip().splitlines() == [
+        "foldwing: error: flutter() exceeded its time budget of 0.01 s "
+        "(time_budget = 0.01; allowed range (0, inf] s)"]
+    r = run("modes", "--time-budget", "0")
+    assert r.returncode == 2 and "time_budget = 0.0 is out of range" in r.stderr
