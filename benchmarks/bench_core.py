@@ -2,15 +2,22 @@
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_core.py [--quick]
 
-Prints: case, ours, baseline, ratio, accuracy; then the cost-growth table.
-Absolute seconds drift on a shared machine; the ratios are what to quote.
+Prints three tables: (1) the targets — case, ours, baseline, ratio, accuracy;
+(2) ours against the paper's grid method at equal accuracy; (3) cost growth.
+Absolute seconds drift on a shared machine (the load average is printed);
+the ratios, measured in the same run, are what to quote.  Times are the best
+of ``REPEAT`` runs, each from a cold start (the still-air cache is cleared).
 
-"Equal accuracy" against the paper's grid method: the grid's error is about
-its cell size, so reaching our 1e-10 would need ~1e10 cells per axis.  We
-therefore time the grid at the resolution where its worst error over the
-same eigenvalues first drops below 1e-3 relative (a hundred-million-fold less
-accurate than ours) and report T_grid / T_ours at that point — a lower bound
-on the ratio at truly equal accuracy.
+Equal accuracy against the grid (table 2).  Both methods search the same box
+(the 3 lowest eigenvalues of the quasi-steady model, duke at ψ = 30°,
+U∞ = 20 m/s).  Ours — the argument principle, Newton to |Δη| ≤ 1e-10|η| and
+the ε-test of every root — is timed once.  The grid is run at n × n points,
+n = 200, 400, 800, 1600, 2400, and its error is measured against our
+converged roots.  For each accuracy ε the row gives the first n at which the
+grid's *worst* error is ≤ ε, and T_grid / T_ours.  Ours is at 1e-10 in every
+row, so each ratio is a lower bound on the ratio at truly equal accuracy.
+(The grid's error is erratic in n — it depends on where the roots fall in
+their cells — hence "first n", not a fitted rate.)
 """
 from __future__ import annotations
 
@@ -24,80 +31,142 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from foldwing_core import eigenvalues, flutter_boundary, loci, presets  # noqa: E402
-from foldwing_core.solve import grid_roots, search_box  # noqa: E402
+from foldwing_core.solve import _newton, _still_air, box_roots, grid_roots, search_box  # noqa: E402
+
+REPEAT = 3
 
 
-def timed(fn, repeat=1):
-    best = math.inf
-    out = None
+def timed(fn, repeat=REPEAT):
+    """Best wall time of ``repeat`` cold runs, and the last result."""
+    best, out = math.inf, None
     for _ in range(repeat):
+        _still_air.cache_clear()
         t = time.perf_counter()
         out = fn()
         best = min(best, time.perf_counter() - t)
     return best, out
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="smaller sweep (Fig. 7 at 5° steps)")
-    args = ap.parse_args(argv)
-    wing = presets.duke(math.radians(30))
-    rows = []
-
-    # 1. one unsteady locus, 0..60 m/s in 0.5 m/s, 6 modes (target ≤ 0.2 s)
+def locus_case(wing):
     speeds = np.arange(0.0, 60.0 + 1e-9, 0.5)
-    t_loc, lc = timed(lambda: loci(wing, "unsteady", speeds, 6), repeat=3)
-    # each tracked η against the nearest root of an independent global search
+    t, lc = timed(lambda: loci(wing, "unsteady", speeds, 6))
+    # accuracy 1: one more Newton step from every tracked η moves it by
+    step = 0.0
+    for i, U in enumerate(speeds):
+        e = lc.eta[i]
+        again = _newton(wing, "unsteady", U, e, tol=1e-14, maxiter=1)[0]
+        step = max(step, float((np.abs(again - e) / np.abs(e)).max()))
+    # accuracy 2: against an independent global search at 7 speeds
     err = 0.0
     for i in range(0, len(speeds), 20):
         ref = eigenvalues(wing, "unsteady", speeds[i], 10)
         for e in lc.eta[i]:
             e = e if e.imag >= 0 else e.conjugate()
             err = max(err, np.abs(ref - e).min() / abs(e))
-    rows.append(("unsteady locus, 121 speeds x 6 modes", t_loc, 0.2, "target 0.2 s",
-                 f"max |Δη|/|η| vs global search {err:.1e}"))
+    return (f"unsteady locus: {len(speeds)} speeds x 6 modes", t, None, 0.2,
+            f"further Newton step <= {step:.0e}|eta|; vs global search {err:.0e}")
 
-    # 2. ours vs the paper's grid at one speed (3 eigenvalues of the quasi-steady model)
-    U = 20.0
-    t_ours, exact = timed(lambda: eigenvalues(wing, "quasi_steady", U, 3), repeat=3)
-    box = search_box(wing, "quasi_steady", 3)
-    n, t_grid, g_err = 100, None, None
-    while n <= 3200:
-        t_g, g = timed(lambda: grid_roots(wing, "quasi_steady", U, box, n, n))
-        e = max(np.abs(g - x).min() / abs(x) if len(g) else np.inf for x in exact)
-        if e < 1e-3:
-            t_grid, g_err = t_g, e
-            break
-        n *= 2
-    rows.append((f"3 eigenvalues at U = {U} m/s, ours vs grid {n}x{n}", t_ours, t_grid,
-                 f"ratio {t_grid / t_ours:.0f}x" if t_grid else "grid never reached 1e-3",
-                 f"ours 1e-10 (Newton), grid {g_err:.1e}"))
 
-    # 3. Fig. 7: flutter vs fold angle, 3 models, 2 processes
-    step = 5 if args.quick else 1
+def fig7_case(step):
     psi = np.radians(np.arange(0, 91, step))
-    t_fig7, bs = timed(lambda: [flutter_boundary(presets.duke(), a, psi, u_max=60.0, du=1.0,
-                                                 processes=2)
-                                for a in ("steady", "quasi_steady", "unsteady")])
-    n_pts = 3 * len(psi)
+    t, bs = timed(lambda: [flutter_boundary(presets.duke(), a, psi, u_max=60.0, du=1.0,
+                                            processes=2, first_only=True)
+                           for a in ("steady", "quasi_steady", "unsteady")], repeat=1)
+    n = 3 * len(psi)
     ok = all(r.converged for b in bs for r in b.results)
-    rows.append((f"Fig. 7: {n_pts} flutter points (2 processes)", t_fig7,
-                 20.0 * n_pts / 273, f"target {20.0 * n_pts / 273:.1f} s", f"all converged: {ok}"))
+    found = sum(int(np.isfinite(b.speed).sum()) for b in bs)
+    return (f"Fig. 7: {n} flutter points, 2 processes", t, None, 20.0 * n / 273,
+            f"{found}/{n} found, all converged: {ok}, U to 1e-6")
 
-    print(f"{'case':55} {'ours [s]':>10} {'baseline [s]':>13}  ratio / target   accuracy")
-    for case, ours, base, ratio, acc in rows:
-        b = f"{base:13.3f}" if base is not None else f"{'-':>13}"
-        print(f"{case:55} {ours:10.3f} {b}  {ratio:15}  {acc}")
 
-    print("\ncost growth of one unsteady locus (0..60 m/s)")
-    print(f"{'modes':>6} {'speeds':>7} {'time [s]':>9} {'steps':>6}")
+def grid_ladder(quick):
+    wing = presets.duke(math.radians(30))
+    aero, U = "quasi_steady", 20.0
+    box = search_box(wing, aero, 3)
+    t_ours, res = timed(lambda: box_roots(wing, aero, U, box), repeat=5)
+    exact = np.array([r.eta for r in res.roots])
+    ladder = []
+    for n in (200, 400, 800) if quick else (200, 400, 800, 1600, 2400):
+        t_g, g = timed(lambda: grid_roots(wing, aero, U, box, n, n), repeat=1)
+        err = max(np.abs(g - x).min() / abs(x) if len(g) else np.inf for x in exact)
+        ladder.append((n, t_g, err))
+    title = (f"{len(exact)} eigenvalues, duke 30 deg, {aero}, U = {U} m/s, "
+             f"box {tuple(round(b, 1) for b in box)} rad/s")
+    return title, t_ours, ladder
+
+
+def first_at(ladder, eps):
+    """(n, time) of the first grid whose worst error is <= eps, or None."""
+    return next(((n, t_g) for n, t_g, err in ladder if err <= eps), None)
+
+
+def print_grid_table(title, t_ours, ladder):
+    print(f"\n2. ours vs the paper's grid at equal accuracy: {title}")
+    print(f"   ours (argument principle + Newton, error <= 1e-10): {t_ours * 1e3:.1f} ms")
+    print(f"   {'grid n x n':>12} {'time [s]':>9} {'worst error':>12} {'ratio':>8}")
+    for n, t_g, err in ladder:
+        print(f"   {f'{n} x {n}':>12} {t_g:9.2f} {err:12.1e} {t_g / t_ours:7.0f}x")
+    print(f"   {'accuracy':>12} {'grid n':>9} {'ratio':>12}")
+    for eps in (1e-3, 1e-4, 1e-5, 1e-6):
+        hit = first_at(ladder, eps)
+        if hit:
+            print(f"   {eps:12.0e} {hit[0]:9d} {hit[1] / t_ours:11.0f}x")
+        else:
+            print(f"   {eps:12.0e} {'> ' + str(ladder[-1][0]):>9} "
+                  f"{'> ' + format(ladder[-1][1] / t_ours, '.0f') + 'x':>12}")
+
+
+def growth_table(quick):
+    wing = presets.duke(math.radians(30))
+    speeds = np.arange(0.0, 60.0 + 1e-9, 0.5)
+    print("\n3. cost growth: one unsteady locus (0..60 m/s), duke 30 deg")
+    print(f"   {'modes':>6} {'speeds':>7} {'time [s]':>9} {'steps':>6}")
     for nm in (2, 4, 6, 8):
         t, lc = timed(lambda: loci(wing, "unsteady", speeds, nm))
-        print(f"{nm:6d} {len(speeds):7d} {t:9.3f} {lc.steps:6d}")
-    for ns in (31, 61, 121, 241):
+        print(f"   {nm:6d} {len(speeds):7d} {t:9.3f} {lc.steps:6d}")
+    for ns in (31, 61, 241, 481):
         sp = np.linspace(0, 60, ns)
         t, lc = timed(lambda: loci(wing, "unsteady", sp, 6))
-        print(f"{6:6d} {ns:7d} {t:9.3f} {lc.steps:6d}")
+        print(f"   {6:6d} {ns:7d} {t:9.3f} {lc.steps:6d}")
+    try:
+        from foldwing_ros.envelope import EnvelopeBuild, Grid
+    except ImportError as exc:                      # the core alone is installed
+        print(f"   (envelope build skipped: {exc})")
+        return
+    print("\n   envelope build (the node's, unsteady, 0..60 m/s, 6 modes, 2 workers)")
+    print(f"   {'fold step':>9} {'du':>5} {'points':>7} {'time [s]':>9}")
+    grids = [(10.0, 1.0), (5.0, 1.0), (5.0, 0.5)] + ([] if quick else [(2.0, 0.5)])
+    for step, du in grids:
+        g = Grid(fold_step_deg=step, u_max=60.0, du=du)
+        t, _ = timed(lambda: EnvelopeBuild(presets.duke(), "unsteady", g, 2).result(), repeat=1)
+        print(f"   {step:9.1f} {du:5.1f} {len(g.psi) * len(g.speeds):7d} {t:9.2f}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true",
+                    help="Fig. 7 at 5 deg steps, grid up to 800 x 800, smaller envelopes (~1 min)")
+    args = ap.parse_args(argv)
+    print(f"foldwing core benchmark, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")
+    rows = [locus_case(presets.duke(math.radians(30))), fig7_case(5 if args.quick else 1)]
+    title, t_ours, ladder = grid_ladder(args.quick)
+    eps = 1e-4 if args.quick else 1e-6
+    hit = first_at(ladder, eps)
+    rows.append((f"3 eigenvalues, grid at equal accuracy {eps:.0e}", t_ours,
+                 hit[1] if hit else None, None,
+                 f"ours 1e-10; grid {hit[0]} x {hit[0]}" if hit else "grid never got there"))
+    print(f"\n1. targets\n   {'case':44} {'ours [s]':>9} {'baseline [s]':>12} "
+          f"{'ratio / target':>16}  {'met':4} accuracy")
+    for case, ours, base, target, acc in rows:
+        if target is not None:
+            b, r, met = "-", f"<= {target:.2f} s", ours <= target
+        else:
+            b = f"{base:.2f}" if base else "-"
+            r, met = (f"{base / ours:.0f}x >= 1000x", base / ours >= 1000) if base else ("-", False)
+        print(f"   {case:44} {ours:9.3f} {b:>12} {r:>16}  {'yes' if met else 'NO':4} {acc}")
+    print_grid_table(title, t_ours, ladder)
+    growth_table(args.quick)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .aero import check_model
-from .modes import _signature, end_states
+from .modes import _signature_near_root, end_states
 from .params import Wing
 from .budget import SolverTimeout, budgeted
 from .solve import SolverError, _check_n, _check_speed, _newton, eigenvalues, still_air_roots
@@ -135,7 +135,7 @@ class Tracker:
                                    maxiter=NEWTON_ITER, atol=atol)
         eta[solve], conv[solve] = e, c
         # the signature from the last Newton evaluation, within one step of the root
-        for k, q in zip(solve, _signature(D, S)[0]):
+        for k, q in zip(solve, _signature_near_root(D, S)):
             sig[k] = q
         gaps = self._gaps(pred)
         move = np.abs(eta - pred)

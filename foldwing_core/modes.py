@@ -63,8 +63,32 @@ def end_states(wing: Wing, aero: str, U: float, eta):
 
 def _signature(D, S):
     _, s, vh = np.linalg.svd(D)
-    q = np.einsum("nij,nj->ni", S, vh[:, -1, :].conj())      # S·C, C the null vector
-    return q / np.linalg.norm(q, axis=1, keepdims=True), s[:, -1] / s[:, 0]
+    return _unit(S, vh[:, -1, :].conj()), s[:, -1] / s[:, 0]
+
+
+def _unit(S, C):
+    q = np.einsum("nij,nj->ni", S, C)                          # S·C, C the null vector
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+#: a fixed generic right-hand side: it has no special relation to any D's
+#: left null vector (ones, say, could be orthogonal to it by symmetry)
+_PROBE = np.random.default_rng(12).normal(size=12) + 1j * np.random.default_rng(13).normal(size=12)
+
+
+def _signature_near_root(D, S):
+    """The signature alone, for D within a Newton step of singular: one step
+    of inverse iteration (an LU solve, ~5x cheaper than the SVD) gives the
+    null vector to ~σ_min/σ_2 ≲ 1e-6; SVD where the solve breaks down."""
+    b = np.broadcast_to(_PROBE, D.shape[:2])
+    try:
+        with np.errstate(all="ignore"):
+            C = np.linalg.solve(D, b[..., None])[..., 0]
+        if np.all(np.isfinite(C)):
+            return _unit(S, C)
+    except np.linalg.LinAlgError:
+        pass
+    return _signature(D, S)[0]
 
 
 def mode_shape(wing: Wing, aero: str, speed: float, eta: complex, y=None, n_points: int = 101
@@ -75,6 +99,12 @@ def mode_shape(wing: Wing, aero: str, speed: float, eta: complex, y=None, n_poin
     by default ``n_points`` equally spaced stations on each.
     """
     check_model(aero)
+    return _mode_shape(wing, aero, speed, eta, y, n_points, energy=True)
+
+
+def _mode_shape(wing, aero, speed, eta, y, n_points, energy):
+    """:func:`mode_shape`; ``energy=False`` skips the strain-energy split
+    (bending_fraction nan), which the ε-test of every found root does not need."""
     L = wing.span
     if y is None:
         y1 = np.linspace(0.0, wing.l1, n_points)
@@ -110,7 +140,7 @@ def mode_shape(wing: Wing, aero: str, speed: float, eta: complex, y=None, n_poin
     if zero:
         eps = float("nan")
     # strain-energy split from curvature and twist rate on fine grids
-    bf = _bending_fraction(wing, lam, vec, C, ell1, ell2)
+    bf = _bending_fraction(wing, lam, vec, C, ell1, ell2) if energy else float("nan")
     return ModeShape(complex(eta), y1, h1 / peak, phi1 / peak, y2, h2 / peak, phi2 / peak,
                      float(eps), bf)
 

@@ -104,7 +104,8 @@ def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: in
         eta[active] = e
         step_prev[active] = step
         lim = np.maximum(tol * np.abs(e), atol)
-        done = ((np.abs(step) <= lim) | (err_after <= lim)) & ~bad
+        # the estimate is asymptotic: held to 1e-3 of the tolerance for a margin
+        done = ((np.abs(step) <= lim) | (err_after <= 1e-3 * lim)) & ~bad
         stop = done | bad
         conv[active[done]] = True
         iters[active[stop]] = it
@@ -125,8 +126,8 @@ def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,
     point).  ``atol`` (rad/s) matters only for roots at or near η = 0
     (divergence), where a relative tolerance cannot be met.  Once the steps
     shrink quadratically (|Δη_k| < 0.1|Δη_{k-1}|), the error left after a step,
-    |Δη_k|³/|Δη_{k-1}|², is what is held to the tolerance: that saves the
-    last, confirming iteration.
+    |Δη_k|³/|Δη_{k-1}|², is what is held to the tolerance (with a factor 1e-3
+    to spare): that saves the last, confirming iteration.
 
     F' comes from a central difference of F with step 1e-7|η|: F is analytic,
     so its truncation error (~1e-14 relative) only slows the last iteration, it
@@ -344,8 +345,8 @@ def box_roots(wing: Wing, aero: str, U: float, box, tol: float = TOL,
     """
     out = BoxResult()
 
-    def solve(b, depth):
-        z, d, ok = _contour(wing, aero, U, b)
+    def solve(b, depth, contour=None):
+        z, d, ok = contour or _contour(wing, aero, U, b)
         n_real, centroid = _winding(z, d)
         n = int(round(n_real))
         if not ok or abs(n_real - n) > 0.05:
@@ -397,9 +398,10 @@ def box_roots(wing: Wing, aero: str, U: float, box, tol: float = TOL,
             solve((x0, x1, y0, ym), depth + 1)
             solve((x0, x1, ym, y1), depth + 1)
 
-    z, d, _ = _contour(wing, aero, U, box)
-    out.count = int(round(_winding(z, d)[0]))
-    solve(tuple(float(v) for v in box), 0)
+    box = tuple(float(v) for v in box)
+    first = _contour(wing, aero, U, box)
+    out.count = int(round(_winding(first[0], first[1])[0]))
+    solve(box, 0, first)
     # a root on a split line can be found from both sides
     uniq = []
     for r in sorted(out.roots, key=lambda r: r.eta.imag):
@@ -418,8 +420,8 @@ EPSILON_MAX = 1e-6
 
 def _trivial(wing, aero, U, eta) -> str:
     """Why the root ``eta`` is not a physical mode, or "" if it is."""
-    from .modes import mode_shape          # modes imports boundary only; no cycle
-    ms = mode_shape(wing, aero, U, eta, n_points=9)
+    from .modes import _mode_shape         # modes imports boundary only; no cycle
+    ms = _mode_shape(wing, aero, U, eta, None, 9, energy=False)
     if not np.isfinite(ms.epsilon):
         return "trivial: zero pitch and plunge everywhere"
     if ms.epsilon > EPSILON_MAX:
