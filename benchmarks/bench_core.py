@@ -91,7 +91,7 @@ def grid_ladder(quick):
         err = max(np.abs(g - x).min() / abs(x) if len(g) else np.inf for x in exact)
         ladder.append((n, t_g, err))
     title = (f"{len(exact)} eigenvalues, duke 30 deg, {aero}, U = {U} m/s, "
-             f"box {tuple(round(b, 1) for b in box)} rad/s")
+             f"box Re [{box[0]:.1f}, {box[1]:.1f}] x Im [{box[2]:.2f}, {box[3]:.1f}] rad/s")
     return title, t_ours, ladder
 
 
