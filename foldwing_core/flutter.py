@@ -31,7 +31,7 @@ from .boundary import characteristic, characteristic_tm
 from .budget import budgeted
 from .loci import Loci, loci
 from .params import Wing
-from .solve import _check_n, refine, refine_many
+from .solve import _check_n, refine_many
 
 __all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed"]
 
@@ -264,13 +264,14 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
     ok = bool(lc.converged.all())
     atol = 1e-10 * abs(eta[0]).min()          # for roots through η = 0
     intervals, from_zero = [], []
+    onset_eta = {}                 # (mode, onset) -> η at the refined onset
     memo = {}
 
     def crossing(i, k, rising):
         # the two modes of one pair (mirror images ±σ + iω in the steady
         # model, or both on the upper root of a merged pair) cross together
-        key = (i, rising) + tuple(np.round(np.abs([eta[i - 1, k].real, eta[i - 1, k].imag,
-                                                   eta[i, k].real, eta[i, k].imag])
+        # (they are one root pair at the interval's end, whatever their start)
+        key = (i, rising) + tuple(np.round(np.abs([eta[i, k].real, eta[i, k].imag])
                                            / abs(eta[i, k]), 9))
         if key not in memo:
             memo[key] = _refine_crossing(wing, aero, speeds[i - 1], eta[i - 1, k],
@@ -292,10 +293,13 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
                 U, _, c = crossing(i, k, False)
                 ok &= c
                 intervals.append(Interval(k, float(onset[0]), float(U), float(onset[1].imag / (2 * math.pi))))
+                onset_eta[(k, float(onset[0]))] = onset[1]
                 onset = None
         if onset is not None:
             intervals.append(Interval(k, float(onset[0]), None, float(onset[1].imag / (2 * math.pi))))
-    intervals.sort(key=lambda iv: iv.onset)
+            onset_eta[(k, float(onset[0]))] = onset[1]
+    # one coalescence destabilises two modes at one speed: the lower mode first
+    intervals.sort(key=lambda iv: (float(f"{iv.onset:.6e}"), iv.mode))
     # a growing real root (static, through η = 0) is divergence, not flutter
     flutter_ivs = [iv for iv in intervals if iv.frequency_onset > 0
                    and not (iv.onset == 0.0 and iv.mode in from_zero)]
@@ -309,9 +313,10 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
                   unstable_from_zero=from_zero, converged=ok, flag=flag, loci=lc, aero=aero)
     if flutter_ivs and not (U_D < U_F):
         iv = flutter_ivs[0]
-        i = int(np.searchsorted(speeds, iv.onset))
-        e = refine(wing, aero, iv.onset, eta[min(i, len(speeds) - 1), iv.mode]).eta
-        e = e if e.imag >= 0 else e.conjugate()
+        # the root the crossing was refined on (at a steady coalescence the double
+        # root itself: a fresh Newton there lands on one of the two split roots
+        # ~sqrt(RTOL) away, as U is known to RTOL only)
+        e = complex(onset_eta[(iv.mode, iv.onset)])
         return FlutterResult("flutter", iv.onset, e.imag / (2 * math.pi), iv.mode, e, **common)
     if math.isfinite(U_D):
         return FlutterResult("divergence", U_D, 0.0, None, 0j, **common)

@@ -74,6 +74,7 @@ def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: in
     D_last = np.zeros((n, 12, 12), complex)
     S_last = np.zeros((n, 24, 12), complex)
     step_prev = np.zeros(n, complex)
+    multiple = np.zeros(n, bool)         # a step was ever doubled: near a multiple root
     active = np.arange(n)
     for it in range(1, maxiter + 1):
         budget.check()
@@ -95,7 +96,9 @@ def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: in
             double = (ratio > 0.4) & (ratio < 0.6) & (np.abs(np.angle(step / np.where(sp == 0, 1, sp))) < 0.2)
             # error left after a quadratically converging step: K|step|²,
             # K = |step|/|step_prev|² measured from the last two steps
-            quad = (sp != 0) & (ratio < 0.1) & (np.abs(step) <= 1e-4 * scale)
+            # (not near a multiple root, where the rate says nothing of the error)
+            multiple[active] |= double
+            quad = (sp != 0) & (ratio < 0.1) & (np.abs(step) <= 1e-4 * scale) & ~multiple[active]
             err_after = np.where(quad, ratio * ratio * np.abs(step), np.inf)
         step = np.where(double, 2.0 * step, step)              # multiplicity-2 acceleration
         big = np.abs(step) > 0.5 * scale
@@ -127,7 +130,8 @@ def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,
     (divergence), where a relative tolerance cannot be met.  Once the steps
     shrink quadratically (|Δη_k| < 0.1|Δη_{k-1}|), the error left after a step,
     |Δη_k|³/|Δη_{k-1}|², is what is held to the tolerance (with a factor 1e-3
-    to spare): that saves the last, confirming iteration.
+    to spare): that saves the last, confirming iteration.  Not near a multiple
+    root (once a step was doubled, below), where that rate means nothing.
 
     F' comes from a central difference of F with step 1e-7|η|: F is analytic,
     so its truncation error (~1e-14 relative) only slows the last iteration, it
