@@ -151,36 +151,56 @@ def _axis_extremum(wing, U, w0, ref):
     return w, g_star, False
 
 
-def _coalescence(wing, Ua, ea, Ub, eb):
+def _axis_start(e, row):
+    """Where to look for the extremum of F(iω) for the mode at ``e``: midway to
+    its nearest neighbour on the imaginary axis if ``e`` is on it (its partner
+    in the coalescence), else at Im e (the pair has met: ±σ + iω)."""
+    if abs(e.real) > NEUTRAL * abs(e) or e.imag == 0:
+        return abs(e.imag)
+    axis = [x.imag for x in row if abs(x.real) <= NEUTRAL * abs(x) and x.imag > 0
+            and abs(x - e) > 1e-9 * abs(e)]
+    if not axis:
+        return e.imag
+    return 0.5 * (e.imag + min(axis, key=lambda w: abs(w - e.imag)))
+
+
+def _coalescence(wing, Ua, ea, Ub, eb, row_a, row_b):
     """Steady model: the speed in (Ua, Ub) where two imaginary-axis roots meet
-    (flutter onset, or its end when they part again), to RTOL.
+    (flutter onset, or its end when they part again), to RTOL.  ``row_a``,
+    ``row_b``: every tracked η at Ua and Ub (the partner is among them).
 
     Below the meeting speed the pair is iω1, iω2 and the real function
     g(ω) = F(iω) has an extremum between them of the sign opposite to its
     sign outside; above it the extremum has not reached zero.  So the
     extremum's value h(U) changes sign exactly at the double root, linearly
     in U: Brent's method on h, with the extremum found afresh (Newton on g')
-    at each speed.  Returns (U, iω*, converged) or None without a sign change.
+    at each speed from its place interpolated between the ends.  Returns
+    (U, iω*, converged) or None without a sign change.
     """
-    w0 = abs(eb.imag) if eb.imag != 0 else abs(ea.imag)
-    ref = characteristic(wing, "steady", np.array([1j * w0]), Ua)[0].real
+    wa, wb = _axis_start(ea, row_a), _axis_start(eb, row_b)
+    if not (wa > 0 and wb > 0):
+        return None
+    ref = characteristic(wing, "steady", np.array([1j * wb]), Ua)[0].real
     found = {}
 
     def h(U):
+        w0 = wa + (U - Ua) / (Ub - Ua) * (wb - wa)
         w, g, c = _axis_extremum(wing, U, w0, ref)
         found[U] = (w, c)
         return g
     ha, hb = h(Ua), h(Ub)
     if not (ha * hb < 0 and found[Ua][1] and found[Ub][1]):
         return None
+    wa, wb = found[Ua][0], found[Ub][0]       # interpolate between the true extrema
     U = brentq(h, Ua, Ub, xtol=RTOL * 0.01 * Ub, rtol=1e-12)
     w, c = found.get(U) or found[min(found, key=lambda u: abs(u - U))]
     return U, 1j * w, c
 
 
-def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float):
+def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float, rows=None):
     """Speed in (Ua, Ub) where a mode changes stability, to RTOL; η there and
-    whether its final Newton converged."""
+    whether its final Newton converged.  ``rows``: every tracked η at Ua and
+    Ub (for the steady model's coalescence partner)."""
     def eta_at(U, starts_extra=False):
         t = (U - Ua) / (Ub - Ua)
         start = ea + t * (eb - ea)
@@ -199,7 +219,7 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float):
                 return es[j], bool(conv[j])
 
     if aero == "steady":
-        hit = _coalescence(wing, Ua, ea, Ub, eb)
+        hit = _coalescence(wing, Ua, ea, Ub, eb, *rows) if rows else None
         if hit is not None:
             return hit
     lo, hi = Ua, Ub
@@ -275,7 +295,8 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
                                            / abs(eta[i, k]), 9))
         if key not in memo:
             memo[key] = _refine_crossing(wing, aero, speeds[i - 1], eta[i - 1, k],
-                                         speeds[i], eta[i, k], rising, atol)
+                                         speeds[i], eta[i, k], rising, atol,
+                                         (eta[i - 1], eta[i]))
         return memo[key]
 
     for k in range(n_modes):
