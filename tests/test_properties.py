@@ -104,7 +104,7 @@ def test_time_budget_stops_the_call_with_a_clear_error(call):
     t0 = time.monotonic()
     with pytest.raises(SolverTimeout, match=r"\(\) exceeded its time budget of 0\.002 s \(time_budget"):
         call(0.002)
-    assert time.monotonic() - t0 < 2.0          # stopped, not run to completion (~0.1-1 s)
+    assert time.monotonic() - t0 < 2.0          # and promptly
 
 
 @pytest.mark.parametrize("bad", [0, -1.0, float("nan"), "soon", None])
