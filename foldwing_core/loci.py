@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .aero import check_model
+from .budget import SolverTimeout, budgeted
 from .modes import _signature_near_root, end_states
 from .params import Wing
-from .budget import SolverTimeout, budgeted
 from .solve import SolverError, _check_n, _check_speed, _newton, eigenvalues, still_air_roots
 
 __all__ = ["Loci", "loci", "Tracker"]
@@ -120,9 +120,10 @@ class Tracker:
         it is accepted (converged, distinct and — if ``strict`` — close to its
         prediction and correlated with its previous shape).
 
-        Newton gets NEWTON_ITER iterations: from a good prediction it needs
-        two; a mode that needs many more is on the wrong root or the step is
-        too long, and a shorter step is cheaper than more iterations."""
+        Newton gets NEWTON_ITER iterations: two suffice from a good
+        prediction, but near crowded roots (the steady model at divergence)
+        it converges slowly, and fewer iterations make the step control
+        creep (measured: 10 instead of 25 made one steady locus 40x slower)."""
         starts = pred if starts is None else starts
         if base is None:
             solve = np.arange(len(pred))
