@@ -123,7 +123,7 @@ class Tracker:
         Newton gets NEWTON_ITER iterations: two suffice from a good
         prediction, but near crowded roots (the steady model at divergence)
         it converges slowly, and fewer iterations make the step control
-        creep (measured: 10 instead of 25 made one steady locus 40x slower)."""
+        creep (measured: with 10, the steady locus at ψ = 55° ran past 20 s)."""
         starts = pred if starts is None else starts
         if base is None:
             solve = np.arange(len(pred))
