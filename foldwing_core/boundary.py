@@ -113,17 +113,19 @@ def _relative_gap(lam_hat):
     return gap / np.where(scale > 0, scale, 1.0)
 
 
-def characteristic_tm(wing: Wing, aero: str, eta, U: float) -> np.ndarray:
+def characteristic_tm(wing: Wing, aero: str, eta, U) -> np.ndarray:
     """log F(η) from the transfer matrix (model.md Eq. M31): F = det[R0 + Rℓ·expm(K*ℓ*)].
 
     Exact and basis-free, valid at confluent or zero λ̂ (η = 0 included),
     but it loses digits like e^{2|Re λ*|ℓ*} for stiff, high-frequency states;
-    hence it is the fallback, not the main path.
+    hence it is the fallback, not the main path.  For the steady model ``U``
+    may be an array broadcast against ``eta`` (the static problem over speeds).
     """
     eta = np.atleast_1d(np.asarray(eta, dtype=complex))
-    K = spatial.state_matrix(*spatial.gammas(wing, aero, eta, U))
+    g = np.broadcast_arrays(*spatial.gammas(wing, aero, eta, U))
+    K = spatial.state_matrix(*g)
     L = wing.span
-    S = np.zeros((eta.shape[0], 24, 12), dtype=complex)
+    S = np.zeros((K.shape[0], 24, 12), dtype=complex)
     eye = np.eye(6)
     S[:, IN0:INL, 0:6] = eye                       # the basis is the initial state
     S[:, INL:OUT0, 0:6] = spatial.transfer(K, wing.l1 / L)

@@ -111,12 +111,9 @@ def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
     F(0; U) is smooth in U; a scan of ``n_scan`` speeds brackets its first sign
     change (two static roots within u_max/n_scan of each other would hide).
     """
-    us = np.linspace(0.0, u_max, n_scan + 1)[1:]
-    f = np.array([characteristic_tm(wing, "steady", 0.0, u)[0] for u in us])
+    us = np.linspace(0.0, u_max, n_scan + 1)
+    f = characteristic_tm(wing, "steady", 0.0, us)          # every speed in one call
     s = np.cos(f.imag)
-    s0 = math.cos(characteristic_tm(wing, "steady", 0.0, 0.0)[0].imag)
-    s = np.concatenate([[s0], s])
-    us = np.concatenate([[0.0], us])
     idx = np.nonzero(np.sign(s[:-1]) * np.sign(s[1:]) < 0)[0]
     if len(idx) == 0:
         return float("nan")
@@ -124,7 +121,7 @@ def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
 
     def g(u):
         v = characteristic_tm(wing, "steady", 0.0, u)[0]
-        return math.cos(v.imag) * math.exp(max(min(v.real - f[max(i - 1, 0)].real, 600), -600))
+        return math.cos(v.imag) * math.exp(max(min(v.real - f[i].real, 600), -600))
     return brentq(g, us[i], us[i + 1], xtol=1e-12 * us[i + 1], rtol=1e-14)
 
 
