@@ -5,7 +5,9 @@ flutter_boundary per fold angle) accepts ``time_budget`` (s; default
 :data:`DEFAULT`, ``math.inf`` for none).  The solver's loops call
 :func:`check` between iterations, so an over-run stops within one iteration
 (~1 ms) with :class:`SolverTimeout` naming the call and its budget.  Nested
-calls share the tightest deadline: an inner call never extends an outer one.
+calls share the tightest deadline: an inner call never extends an outer one,
+and one without a budget of its own runs under the outer one (so an outer
+``math.inf`` is not capped at DEFAULT by an inner call).
 """
 from __future__ import annotations
 
@@ -48,10 +50,14 @@ def _check_budget(seconds) -> float:
 
 @contextmanager
 def budget(seconds, what: str):
-    """Run the body under a deadline ``seconds`` from now (None: DEFAULT)."""
+    """Run the body under a deadline ``seconds`` from now (None: DEFAULT, or
+    inside another budgeted call its deadline, whatever that is)."""
+    cur = _DEADLINE.get()
+    if seconds is None and cur is not None:
+        yield
+        return
     s = _check_budget(seconds)
     end = time.monotonic() + s if math.isfinite(s) else math.inf
-    cur = _DEADLINE.get()
     if cur is not None and cur[0] <= end:
         yield
         return

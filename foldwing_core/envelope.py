@@ -61,8 +61,15 @@ def flutter_boundary(wing: Wing, aero: str, fold_angles, u_max: float = 100.0,
     jobs = [(wing, aero, float(p), u_max, n_modes, du, first_only, time_budget) for p in psis]
     if processes is not None and processes > 1 and len(jobs) > 1:
         from concurrent.futures import ProcessPoolExecutor
-        with ProcessPoolExecutor(processes) as pool:
-            res = list(pool.map(_one, jobs))
+        pool = ProcessPoolExecutor(processes)
+        try:
+            futures = [pool.submit(_one, j) for j in jobs]
+            res = [f.result() for f in futures]
+        except BaseException:
+            # the first error (a SolverTimeout, say) surfaces now, not after every angle
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
     else:
         res = [_one(j) for j in jobs]
     return FlutterBoundary(

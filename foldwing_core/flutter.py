@@ -152,7 +152,9 @@ def _axis_start(e, row):
     """Where to look for the extremum of F(iω) for the mode at ``e``: midway to
     its nearest neighbour on the imaginary axis if ``e`` is on it (its partner
     in the coalescence), else at Im e (the pair has met: ±σ + iω)."""
-    if abs(e.real) > NEUTRAL * abs(e) or e.imag == 0:
+    if abs(e.imag) <= NEUTRAL * abs(e):
+        return 0.0                       # a real root: no pair on the axis to meet
+    if abs(e.real) > NEUTRAL * abs(e):
         return abs(e.imag)
     axis = [x.imag for x in row if abs(x.real) <= NEUTRAL * abs(x) and x.imag > 0
             and abs(x - e) > 1e-9 * abs(e)]
@@ -288,8 +290,9 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
         # the two modes of one pair (mirror images ±σ + iω in the steady
         # model, or both on the upper root of a merged pair) cross together
         # (they are one root pair at the interval's end, whatever their start)
-        key = (i, rising) + tuple(np.round(np.abs([eta[i, k].real, eta[i, k].imag])
-                                           / abs(eta[i, k]), 9))
+        e = eta[i, k]
+        key = (i, rising, float(f"{abs(e):.9e}")) + tuple(np.round(np.abs([e.real, e.imag])
+                                                                   / abs(e), 9))
         if key not in memo:
             memo[key] = _refine_crossing(wing, aero, speeds[i - 1], eta[i - 1, k],
                                          speeds[i], eta[i, k], rising, atol,

@@ -75,6 +75,7 @@ def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: in
     S_last = np.zeros((n, 24, 12), complex)
     step_prev = np.zeros(n, complex)
     multiple = np.zeros(n, bool)         # a step was ever doubled: near a multiple root
+    capped = np.zeros(n, bool)           # the last step was cut to |η|/2
     active = np.arange(n)
     for it in range(1, maxiter + 1):
         budget.check()
@@ -98,11 +99,13 @@ def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: in
             # K = |step|/|step_prev|² measured from the last two steps
             # (not near a multiple root, where the rate says nothing of the error)
             multiple[active] |= double
-            quad = (sp != 0) & (ratio < 0.1) & (np.abs(step) <= 1e-4 * scale) & ~multiple[active]
+            quad = ((sp != 0) & (ratio < 0.1) & (np.abs(step) <= 1e-4 * scale)
+                    & ~multiple[active] & ~capped[active])
             err_after = np.where(quad, ratio * ratio * np.abs(step), np.inf)
         step = np.where(double, 2.0 * step, step)              # multiplicity-2 acceleration
         big = np.abs(step) > 0.5 * scale
         step = np.where(big, step * 0.5 * scale / np.where(big, np.abs(step), 1), step)
+        capped[active] = big             # a capped step is no measure of the rate
         e = e + step
         eta[active] = e
         step_prev[active] = step

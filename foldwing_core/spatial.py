@@ -43,7 +43,8 @@ def _cubic_roots(a2, a1, a0):
 
     Cardano gives the root of largest modulus accurately; the other two come
     from the deflated quadratic with the product -a0/x1 (Vieta, no
-    cancellation) and one Newton step on the cubic polishes all three.  For
+    cancellation) and one Newton step on the cubic polishes all three (kept
+    only where it lowers the residual: near a double root it may not).  For
     large batches this is ~10x cheaper than companion-matrix eigenvalues, with
     smaller residuals (tests/test_exact_solution.py).
     """
@@ -62,10 +63,16 @@ def _cubic_roots(a2, a1, a0):
         q = np.where(np.abs(b + d) >= np.abs(b - d), -(b + d) / 2, -(b - d) / 2)
         x = np.stack([x1, q, np.where(q != 0, c / q, 0)], -1)
         A2, A1, A0 = a2[:, None], a1[:, None], a0[:, None]
-        p = ((x + A2) * x + A1) * x + A0
+
+        def poly(x):
+            return ((x + A2) * x + A1) * x + A0
+        p = poly(x)
         dp = (3 * x + 2 * A2) * x + A1
         step = np.where(dp != 0, p / dp, 0)
-    return x - np.where(np.isfinite(step), step, 0)
+        polished = x - np.where(np.isfinite(step), step, 0)
+        # near a double root p' ≈ 0 and the step can throw a root far away:
+        # keep the polish only where it lowers the residual
+        return np.where(np.abs(poly(polished)) < np.abs(p), polished, x)
 
 
 def spatial_roots(g1, g2, g3, g4):

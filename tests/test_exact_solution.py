@@ -161,3 +161,25 @@ def test_closed_form_cubic_against_companion_eigenvalues():
     dist = np.abs(ref[:, :, None] - ours[:, None, :]).min(-1)
     assert np.quantile(dist / np.abs(ref), 0.999) < 1e-12
     assert (dist / np.abs(ref).max(-1, keepdims=True)).max() < 1e-12
+
+
+@pytest.mark.parametrize("aero, eta0", [("quasi_steady", -277.72 + 2391.56j),
+                                        ("unsteady", 286.99 + 2409.91j)])
+def test_f_is_right_next_to_a_genuine_confluence(aero, eta0):
+    """At a double λ̂ away from η = 0 (found by Newton on the discriminant),
+    within round-off of it, where the cubic's Newton polish meets p' ≈ 0:
+    the exponential basis (or its fallback) must still give the transfer
+    matrix's F.  (Found by review: an unguarded polish threw a double root
+    O(1) away, past the gap test, and F was wrong in every digit.)"""
+    wing, U = presets.duke(0.5), 15.0
+    eta = eta0
+    for _ in range(60):
+        h = 1e-7 * abs(eta)
+        d0, dp = _discriminant(wing, aero, np.array([eta, eta + h]), U)
+        eta -= d0 / ((dp - d0) / h)
+    lam_hat = spatial_roots(*gammas(wing, aero, np.array([eta]), U))[0][0]
+    gaps = [abs(lam_hat[i] - lam_hat[j]) for i, j in ((0, 1), (0, 2), (1, 2))]
+    assert min(gaps) < 1e-5 * np.abs(lam_hat).max()                    # confluent
+    rng = np.random.default_rng(3)
+    ring = eta * (1 + 10 ** rng.uniform(-17, -13, 200) * np.exp(2j * np.pi * rng.uniform(size=200)))
+    assert _same_log(characteristic(wing, aero, ring, U), characteristic_tm(wing, aero, ring, U), 1e-6)

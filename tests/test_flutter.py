@@ -138,3 +138,16 @@ def test_steady_coalescence_is_a_double_root_on_the_axis():
     # a double root: g(w ± d) ≈ g''d²/2 on both sides with the same sign, g(w) ≈ 0
     assert g[0] * g[2] > 0
     assert abs(g[1]) < 1e-4 * abs(g[0])
+
+
+def test_a_real_root_is_not_taken_for_a_coalescing_pair():
+    """Steady, ψ = 45°, past divergence: a mode on the real axis (Im η ~ 1e-14)
+    changes stability.  It has no partner on the imaginary axis, so it must not
+    be refined as a coalescence (which would start at ω ≈ 0, always a
+    stationary point of the even F(iω), and report a spurious oscillatory
+    onset near 39.3 m/s, found by review); the static crossing is at 39.0."""
+    r = flutter(presets.duke(math.radians(45)), "steady", u_max=60.0, du=1.0)
+    assert r.converged
+    late = [iv for iv in r.intervals if 38.5 < iv.onset < 40.0]
+    assert late and all(iv.frequency_onset < 1e-6 for iv in late)
+    assert r.speed == pytest.approx(31.6302, abs=1e-4)

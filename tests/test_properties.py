@@ -30,13 +30,10 @@ wings = st.builds(
 @given(wing=wings, aero=st.sampled_from(["steady", "quasi_steady", "unsteady"]),
        speed=st.floats(0.0, 20.0))
 def test_roots_have_small_residual_and_conjugates(wing, aero, speed):
-    """Never hangs: returns within the budget or says it ran out."""
+    """Never hangs, and never needs the budget (a SolverTimeout fails it)."""
     t0 = time.monotonic()
     try:
         eta = eigenvalues(wing, aero, speed, 3, time_budget=BUDGET)
-    except SolverTimeout as exc:
-        assert "time_budget" in str(exc)
-        return
     finally:
         assert time.monotonic() - t0 < BUDGET + OVERRUN
     assert np.all(eta.imag >= 0) and np.all(np.isfinite(eta))
@@ -81,8 +78,8 @@ def test_flutter_search_never_hangs(wing, aero):
     t0 = time.monotonic()
     try:
         r = flutter(wing, aero, u_max=40.0, du=2.0, time_budget=BUDGET)
-    except SolverTimeout:
-        pass
+    except SolverTimeout as exc:           # allowed: the clear error instead of a hang
+        assert str(exc).startswith("flutter() exceeded its time budget of 20 s")
     else:
         assert r.kind in ("flutter", "divergence", "none")
     assert time.monotonic() - t0 < BUDGET + OVERRUN
@@ -114,3 +111,14 @@ def test_invalid_time_budget_is_a_value_error_naming_it(bad):
         return
     with pytest.raises(ValueError, match=r"^time_budget = .* allowed range \(0, inf\] s"):
         eigenvalues(presets.duke(), "steady", 0.0, 2, time_budget=bad)
+
+
+def test_an_outer_budget_is_not_capped_by_inner_calls(monkeypatch):
+    """flutter() calls loci(), which may call eigenvalues(): without budgets of
+    their own they run under the outer one, not under DEFAULT."""
+    import foldwing_core.budget as budget
+    monkeypatch.setattr(budget, "DEFAULT", 0.02)
+    r = flutter(presets.duke(0.5), "unsteady", u_max=30.0, du=1.0, time_budget=math.inf)
+    assert r.kind == "flutter"
+    with pytest.raises(SolverTimeout, match=r"^flutter\(\) exceeded its time budget of 0\.02 s"):
+        flutter(presets.duke(0.5), "unsteady", u_max=30.0, du=1.0)
