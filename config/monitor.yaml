@@ -17,7 +17,8 @@ foldwing_monitor:
     min_damping_ratio: 0.0         # WARN when the least modal damping ratio is below this
     hysteresis: 0.02               # the warning clears 0.02 above the warn margin
     stale_timeout: 0.5             # s
-    publish_rate: 10.0             # Hz: diagnostics, flutter_warning, modes, predicted/*
+    publish_rate: 10.0             # Hz: flutter_warning, modes, predicted/*, level-change checks
+    diagnostics_rate: 2.0          # Hz: /diagnostics (and at once on a change of level)
     exact_rate: 20.0               # Hz: exact refinements of the current state (0 = off)
     log_period: 0.0                # s between status lines (0 = level changes only)
     recording:

@@ -27,6 +27,7 @@ or ``python -m foldwing_ros.monitor``.
 from __future__ import annotations
 
 import collections
+import gc
 import json
 import math
 import os
@@ -114,8 +115,12 @@ PARAMETERS = {
                          "x0.1 for a positive min_damping_ratio)", _frange(0.0, 0.49), False),
     "stale_timeout": (0.5, "s without fold_angle or airspeed -> STALE", _frange(0.01, 3600.0),
                       False),
-    "publish_rate": (10.0, "Hz of diagnostics, flutter_warning, modes, predicted/*",
+    "publish_rate": (10.0, "Hz of flutter_warning, modes, predicted/*, and of the checks for a "
+                           "change of level (then diagnostics go out at once)",
                      _frange(0.1, 1000.0), False),
+    "diagnostics_rate": (2.0, "Hz of /diagnostics when nothing changes (a change of level or "
+                              "of recording status is published at the next publish_rate tick)",
+                         _frange(0.1, 1000.0), False),
     "exact_rate": (20.0, "Hz limit of exact refinements of the current state (0 = off)",
                    _frange(0.0, 1000.0), False),
     "log_period": (0.0, "s between one-line status logs (0 = only on level changes)",
@@ -222,8 +227,11 @@ class FlutterMonitor(Node):
         # executor: rclpy rebuilds the wait set of every entity of a node per message,
         # and the ~15 service/timer entities of this node would cut the input rate it
         # can take by 4x (docs/ros.md).  Outputs are still published by this node.
-        self.io = rclpy.create_node("foldwing_monitor_io", namespace=self.get_namespace(),
-                                    context=self.context, start_parameter_services=False)
+        # no ~/get_type_description service either: the input loop spins subscriptions only
+        self.io = rclpy.create_node(
+            "foldwing_monitor_io", namespace=self.get_namespace(), context=self.context,
+            start_parameter_services=False, parameter_overrides=[
+                rclpy.parameter.Parameter("start_type_description_service", value=False)])
         sub = self.io.create_subscription
         self.sub_fold = sub(Float64, p("topics.fold_angle"), self._on_fold,
                             qos_profile_sensor_data, callback_group=self._g_io)
@@ -241,6 +249,9 @@ class FlutterMonitor(Node):
                             callback_group=self._g_ctl)
         self.create_service(Trigger, "~/reload", self._srv_reload, callback_group=self._g_ctl)
 
+        self._next_diag = 0.0                 # monotonic s of the next periodic /diagnostics
+        self._diag_key: Optional[tuple] = None  # (level, recording status) last published
+        self._frozen = False                  # gc.freeze() done (after the first envelope)
         self._timer = self.create_timer(1.0 / p("publish_rate"), self._on_timer,
                                         callback_group=self._g_in)
         self.exact = ExactWorker(self._exact_state_cb, self._exact_flutter_cb,
@@ -588,23 +599,59 @@ class FlutterMonitor(Node):
                 self._publish(self.pub_exact_flutter, T.exact_flutter_msg(res), t)
 
     # ------------------------------------------------------------------ timer
+    def _latency_values(self) -> dict:
+        """p50/p99/max (nearest rank) of the last 2000 input latencies, ms.  Computed
+        outside the lock (the inputs wait on it) with a partition, not a sort."""
+        lat = np.array(self._latency, dtype=np.int64)       # one C-level copy of the deque
+        if not len(lat):
+            return {}
+        k50, k99 = (len(lat) - 1) // 2, int(math.ceil(0.99 * len(lat))) - 1
+        part = np.partition(lat, (k50, k99))
+        return {"input_latency_ms.p50": f"{part[k50] * 1e-6:.3f}",
+                "input_latency_ms.p99": f"{part[k99] * 1e-6:.3f}",
+                "input_latency_ms.max": f"{lat.max() * 1e-6:.3f}",
+                "input_latency_samples": str(len(lat))}
+
+    def _recording_key(self) -> tuple:
+        rec = self.recorder
+        return (self.recording_error or (rec.error if rec is not None else "") or "",
+                rec.path if rec is not None and rec.active else "")
+
     @_guarded
     def _on_timer(self) -> None:
         if self._closing:
             return
+        # /diagnostics is the costly message (about 60 key-values); the inputs wait on the
+        # lock while it is built, so it goes out at diagnostics_rate, and at once on a
+        # change of level or recording status
+        now = time.monotonic()
+        periodic = now >= self._next_diag
+        lat = self._latency_values() if periodic else None
         with self._lock:
             self._take_envelope()
             t = self._now()
             self._take_exact(t)
             t = self._now()
             st = self.logic.evaluate(t)
-            counts = self.logic.counts()
             self._publish(self.pub_warning, Bool(data=st.warning), t)
             self._last_warning = st.warning
             self._publish(self.pub_modes, T.modes_msg(st), t)
             self._publish_prediction(st, t)
-            self._publish(self.pub_diag, self._diagnostics(st, counts, t), t)
+            key = (st.level,) + self._recording_key()
+            if periodic or key != self._diag_key:
+                if lat is None:
+                    lat = self._latency_values()
+                self._publish(self.pub_diag, self._diagnostics(st, self.logic.counts(), t, lat),
+                              t)
+                self._diag_key = (st.level,) + self._recording_key()
+                self._next_diag = now + 1.0 / float(self._p("diagnostics_rate"))
         self._note_level(st)
+        if not self._frozen and self.logic.envelope is not None:
+            # everything allocated so far (modules, the envelope, rclpy) lives as long as
+            # the node: out of the collector's scans, which then see only new objects
+            self._frozen = True
+            gc.collect()
+            gc.freeze()
         period = float(self._p("log_period"))
         if period > 0 and time.monotonic() - self._last_log >= period:
             self._last_log = time.monotonic()
@@ -677,19 +724,15 @@ class FlutterMonitor(Node):
     def _publish_envelope(self, env: Envelope) -> None:
         self._publish(self.pub_envelope, T.envelope_msg(env), self._now())
 
-    def _diagnostics(self, st: Status, counts: dict, t: int) -> DiagnosticArray:
+    def _diagnostics(self, st: Status, counts: dict, t: int,
+                     latency: Optional[dict] = None) -> DiagnosticArray:
         arr = DiagnosticArray()
         arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(t, 1_000_000_000)
         kv = T.status_values(st)
         kv.update({"wing": str(self._p("wing")), "aero_model": str(self._p("aero_model")),
                    "envelope_state": self.logic.envelope_state})
         kv.update({k: str(v) for k, v in counts.items()})
-        lat = list(self._latency)
-        if lat:
-            q = np.percentile(np.array(lat) * 1e-6, [50, 99, 100])
-            kv.update({"input_latency_ms.p50": f"{q[0]:.3f}", "input_latency_ms.p99": f"{q[1]:.3f}",
-                       "input_latency_ms.max": f"{q[2]:.3f}",
-                       "input_latency_samples": str(len(lat))})
+        kv.update(self._latency_values() if latency is None else latency)
         kv["internal_errors"] = str(self.internal_errors)
         if self.last_internal_error:
             kv["last_internal_error"] = self.last_internal_error
@@ -782,11 +825,68 @@ class FlutterMonitor(Node):
         self._stop_recording()
 
 
+class InputLoop:
+    """Spins the subscriptions of the input node with one wait set, reused, and takes
+    up to ``batch`` messages per subscription per wake-up, round robin.
+
+    rclpy's executors rebuild a wait set over every entity and wrap each message in
+    a Task for every message they take: that was about half of the node's cost per
+    input (py-spy, docs/performance.md).  The input node has subscriptions only (no
+    services, timers, or QoS events that can fire: its best-effort volatile readers
+    match any publisher), so nothing else needs spinning.  ``FOLDWING_INPUT_LOOP=
+    executor`` uses a SingleThreadedExecutor instead.
+    """
+
+    def __init__(self, node, batch: int = 5):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        self._rclpy = _rclpy
+        self.node = node
+        self.batch = batch
+        self._guard = _rclpy.GuardCondition(node.context.handle)
+
+    def wake(self) -> None:
+        self._guard.trigger_guard_condition()
+
+    def spin(self, stop_event: threading.Event) -> None:
+        import contextlib
+        subs = list(self.node.subscriptions)
+        ctx = self.node.context
+        with contextlib.ExitStack() as keep:       # the handles stay valid while we wait
+            handles = [s.handle for s in subs]
+            for h in handles:
+                keep.enter_context(h)
+            keep.enter_context(self._guard)
+            keep.enter_context(ctx.handle)
+            ws = self._rclpy.WaitSet(len(subs), 1, 0, 0, 0, 0, ctx.handle)
+            todo = list(zip(subs, handles))
+            while not stop_event.is_set() and ctx.ok():
+                ws.clear_entities()
+                for h in handles:
+                    ws.add_subscription(h)
+                ws.add_guard_condition(self._guard)
+                ws.wait(100_000_000)
+                ready = ws.get_ready_entities("subscription")
+                if not ready:
+                    continue
+                live = [(s, h) for s, h in todo if h.pointer in ready]
+                for _ in range(self.batch):
+                    if not live:
+                        break
+                    nxt = []
+                    for s, h in live:
+                        got = h.take_message(s.msg_type, s.raw)
+                        if got is not None:
+                            s.callback(*got)         # (msg, info); guarded callbacks
+                            nxt.append((s, h))
+                    live = nxt
+
+
 class MonitorRunner:
-    """Spins a :class:`FlutterMonitor`: its input node on one single-threaded executor
-    (thread ``foldwing-io``) and the node itself (services, timer, parameters) on
-    another (thread ``foldwing-ctl``), so ``~/check`` answers while inputs flood in.
-    ``FOLDWING_EXECUTOR=multi`` uses a 4-thread MultiThreadedExecutor for the latter."""
+    """Spins a :class:`FlutterMonitor`: its input node with an :class:`InputLoop`
+    (thread ``foldwing-io``) and the node itself (services, timer, parameters) on a
+    single-threaded executor (thread ``foldwing-ctl``), so ``~/check`` answers while
+    inputs flood in.  ``FOLDWING_EXECUTOR=multi`` uses a 4-thread MultiThreadedExecutor
+    for the latter; ``FOLDWING_INPUT_LOOP=executor`` an executor for the inputs."""
 
     def __init__(self, node: "FlutterMonitor"):
         self.node = node
@@ -794,11 +894,20 @@ class MonitorRunner:
         kind = os.environ.get("FOLDWING_EXECUTOR", "single")
         self.ctl = (MultiThreadedExecutor(num_threads=4, context=node.context) if kind == "multi"
                     else SingleThreadedExecutor(context=node.context))
-        self.inp = SingleThreadedExecutor(context=node.context)
         self.ctl.add_node(node)
-        self.inp.add_node(node.io)
-        self.threads = [threading.Thread(target=self._spin, args=(ex,), name=name, daemon=True)
-                        for ex, name in ((self.inp, "foldwing-io"), (self.ctl, "foldwing-ctl"))]
+        self.loop = None
+        if os.environ.get("FOLDWING_INPUT_LOOP", "loop") == "executor":
+            self.inp = SingleThreadedExecutor(context=node.context)
+            self.inp.add_node(node.io)
+            io_target = (self._spin, (self.inp,))
+        else:
+            self.inp = None
+            self.loop = InputLoop(node.io)
+            io_target = (self._spin_loop, ())
+        self.threads = [threading.Thread(target=io_target[0], args=io_target[1],
+                                         name="foldwing-io", daemon=True),
+                        threading.Thread(target=self._spin, args=(self.ctl,),
+                                         name="foldwing-ctl", daemon=True)]
 
     def _spin(self, ex) -> None:
         while not self.stop_event.is_set() and self.node.context.ok():
@@ -806,6 +915,14 @@ class MonitorRunner:
                 ex.spin_once(timeout_sec=0.1)
             except ExternalShutdownException:
                 return
+
+    def _spin_loop(self) -> None:
+        try:
+            self.loop.spin(self.stop_event)
+        except Exception as exc:                  # context shut down under us: stop quietly
+            if self.node.context.ok() and not self.stop_event.is_set():
+                self.node.get_logger().error(f"input loop stopped: {type(exc).__name__}: {exc}")
+                raise
 
     def start(self) -> "MonitorRunner":
         for t in self.threads:
@@ -818,12 +935,15 @@ class MonitorRunner:
     def stop(self) -> list:
         """Stop spinning, close the node (finish the recording); returns the session files."""
         self.stop_event.set()
+        if self.loop is not None:
+            self.loop.wake()
         for t in self.threads:
             t.join(5.0)
         self.node.close()
         files = list(self.node.recorded_files)
         for ex in (self.inp, self.ctl):
-            ex.shutdown(timeout_sec=1.0)
+            if ex is not None:
+                ex.shutdown(timeout_sec=1.0)
         self.node.io.destroy_node()
         self.node.destroy_node()
         return files

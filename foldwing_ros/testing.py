@@ -22,7 +22,7 @@ import time
 from typing import Callable, Optional
 
 __all__ = ["ros_environment", "Probe", "start_monitor", "stop_process", "TEST_GRID_PARAMS",
-           "measure_latency"]
+           "measure_latency", "burst", "start_burst", "BURST_BASE"]
 
 #: a small envelope grid for tests (7 fold angles, 4 modes): ~2–5 s to build
 TEST_GRID_PARAMS = {"envelope.fold_step_deg": 15.0, "envelope.u_max": 40.0,
@@ -355,11 +355,100 @@ def measure_latency(rate: float = 100.0, seconds: float = 10.0, monitor: str = "
     return res
 
 
+# --------------------------------------------------------------------------- bursts
+#: airspeed of a burst = BURST_BASE + seconds since its start (m/s), so the value the
+#: monitor last took tells how old it is (the depth of any queue in between)
+BURST_BASE = 10.0
+
+
+def burst(rate: float, seconds: float, reliable: bool = True, fold: Optional[float] = 0.5236,
+          t0_ns: Optional[int] = None, depth: int = 10, namespace: str = "",
+          wait: float = 10.0) -> dict:
+    """Publish ``airspeed`` (and ``fold_angle`` = ``fold`` unless None) at ``rate`` Hz
+    for ``seconds`` from one fresh publisher per topic, on schedule: when behind, it
+    catches up in a tight loop, so the count is rate·seconds unless publishing itself
+    is too slow (then ``seconds_actual`` says so).  Airspeed k carries its send time:
+    U = BURST_BASE + (t_send − t0) s.  Needs rclpy initialised; returns counts and times.
+    """
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from std_msgs.msg import Float64
+    node = rclpy.create_node(f"burst_{os.getpid()}_{random.randint(0, 1 << 30)}")
+    qos = (QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE) if reliable
+           else qos_profile_sensor_data)
+    pre = namespace.rstrip("/") + "/" if namespace else ""
+    pub_air = node.create_publisher(Float64, pre + "airspeed", qos)
+    pub_fold = node.create_publisher(Float64, pre + "fold_angle", qos) if fold is not None else None
+    t_end = time.monotonic() + wait
+    while pub_air.get_subscription_count() == 0 and time.monotonic() < t_end:
+        time.sleep(0.01)
+    matched = pub_air.get_subscription_count() > 0
+    time.sleep(0.2)                     # let the match complete on the reader's side too
+    t0 = time.time_ns() if t0_ns is None else t0_ns
+    n = int(round(rate * seconds))
+    period = 1.0 / rate
+    start = time.perf_counter()
+    msg = Float64()
+    fmsg = Float64(data=float(fold)) if fold is not None else None
+    sent = 0
+    last = math.nan
+    while sent < n:
+        due = min(n, int((time.perf_counter() - start) / period) + 1)
+        if due <= sent:
+            time.sleep(max(0.0, start + sent * period - time.perf_counter()))
+            continue
+        while sent < due:
+            last = BURST_BASE + (time.time_ns() - t0) * 1e-9
+            msg.data = last
+            pub_air.publish(msg)
+            if fmsg is not None:
+                pub_fold.publish(fmsg)
+            sent += 1
+    took = time.perf_counter() - start
+    t_last_ns = time.time_ns()
+    time.sleep(0.5)                     # a reliable writer destroyed at once loses its tail
+    node.destroy_node()
+    return {"rate_hz": rate, "sent": sent, "seconds": seconds, "seconds_actual": took,
+            "rate_actual_hz": sent / took if took > 0 else math.nan, "matched": matched,
+            "last_airspeed": last, "t0_ns": t0, "t_last_ns": t_last_ns, "reliable": reliable}
+
+
+def start_burst(env: dict, rate: float, seconds: float, reliable: bool = True,
+                fold: Optional[float] = 0.5236, t0_ns: Optional[int] = None) -> subprocess.Popen:
+    """:func:`burst` in its own process (so it does not share a GIL with the caller);
+    it prints its result as one JSON line on stdout."""
+    cmd = [sys.executable, "-m", "foldwing_ros.testing", "burst", "--rate", str(rate),
+           "--seconds", str(seconds)]
+    if not reliable:
+        cmd.append("--best-effort")
+    if fold is None:
+        cmd.append("--no-fold")
+    else:
+        cmd += ["--fold", repr(float(fold))]
+    if t0_ns is not None:
+        cmd += ["--t0-ns", str(int(t0_ns))]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, text=True)
+
+
 if __name__ == "__main__":                                       # pragma: no cover
     import argparse
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=["latency"])
+    ap.add_argument("what", choices=["latency", "burst"])
     ap.add_argument("--rate", type=float, default=100.0)
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--best-effort", action="store_true")
+    ap.add_argument("--fold", type=float, default=0.5236)
+    ap.add_argument("--no-fold", action="store_true")
+    ap.add_argument("--t0-ns", type=int, default=None)
     a = ap.parse_args()
-    print(json.dumps(measure_latency(a.rate, a.seconds), indent=1))
+    if a.what == "latency":
+        print(json.dumps(measure_latency(a.rate, a.seconds), indent=1))
+    else:
+        import rclpy
+        rclpy.init()
+        try:
+            res = burst(a.rate, a.seconds, reliable=not a.best_effort,
+                        fold=None if a.no_fold else a.fold, t0_ns=a.t0_ns)
+        finally:
+            rclpy.shutdown()
+        print(json.dumps(res), flush=True)

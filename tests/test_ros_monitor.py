@@ -44,6 +44,7 @@ def node(cache_dir, tmp_path_factory):
     rec_dir = str(tmp_path_factory.mktemp("sessions"))
     params = dict(TEST_GRID_PARAMS)
     params.update({"envelope.cache_dir": cache_dir, "stale_timeout": 0.4, "publish_rate": 20.0,
+                   "diagnostics_rate": 20.0,
                    "recording.directory": rec_dir})
     mon = FlutterMonitor(parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     runner = MonitorRunner(mon).start()

@@ -47,7 +47,7 @@ def setup(tmp_path_factory):
 
 def _params(s, **extra):
     p = dict(TEST_GRID_PARAMS)
-    p.update({"envelope.cache_dir": s["cache"], "publish_rate": 20.0})
+    p.update({"envelope.cache_dir": s["cache"], "publish_rate": 20.0, "diagnostics_rate": 20.0})
     p.update(extra)
     return p
 
