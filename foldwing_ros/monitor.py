@@ -39,6 +39,7 @@ from typing import Optional
 
 import numpy as np
 import rclpy
+import rclpy.exceptions
 import rclpy.parameter
 import rclpy.signals
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -137,6 +138,51 @@ PARAMETERS = {
     "topics.joint_states": ("joint_states", "optional sensor_msgs/JointState input ('' = off)",
                             None, True),
 }
+
+
+def allowed(name: str) -> str:
+    """What parameter ``name`` accepts, in words (for rejection reasons)."""
+    default, _, rng, ro = PARAMETERS[name]
+    if ro:
+        return "read-only (set it at start-up)"
+    if name == "aero_model":
+        return "one of " + ", ".join(MODELS)
+    if name == "wing":
+        return "a preset name (duke, goland) or a .yaml/.yml/.json wing file"
+    if isinstance(default, bool):
+        return "true or false"
+    if isinstance(default, (int, float)):
+        lo, hi = rng[0].from_value, rng[0].to_value
+        kind = "an integer" if isinstance(default, int) else "a floating-point number"
+        return f"{kind} in [{lo:g}, {hi:g}]"
+    return "a string"
+
+
+def check_parameter(name: str, value) -> Optional[str]:
+    """None if ``value`` is a valid value of parameter ``name`` on its own (type and
+    range), else the reason, naming the parameter and what it accepts.  The
+    descriptors use dynamic typing so that a wrong type reaches this check: rclpy's
+    own message for it does not name the parameter."""
+    if name not in PARAMETERS:
+        return None
+    default, _, rng, _ = PARAMETERS[name]
+    if type(value) is not type(default):
+        hint = (f" (write {value}.0)" if isinstance(default, float) and type(value) is int
+                else "")
+        return f"{name} = {value!r} has the wrong type{hint}: it must be {allowed(name)}"
+    if rng is not None:
+        lo, hi = rng[0].from_value, rng[0].to_value
+        if not (lo <= value <= hi):                     # also NaN
+            return f"{name} = {value!r} is out of range: it must be {allowed(name)}"
+    if isinstance(default, str) and name in ("fold_joint", "recording.directory") and \
+            not value.strip():
+        return f"{name} is empty: it must be a non-empty string"
+    return None
+
+
+#: the core's Grid names → the parameters they come from
+_GRID_NAMES = (("fold_step_deg", "envelope.fold_step_deg"), ("u_max", "envelope.u_max"),
+               ("du", "envelope.speed_step"))
 
 
 def _cdr(msg) -> bytes:
@@ -278,8 +324,22 @@ class FlutterMonitor(Node):
             ptype = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
                      float: ParameterType.PARAMETER_DOUBLE,
                      str: ParameterType.PARAMETER_STRING}[type(default)]
-            self.declare_parameter(name, default, ParameterDescriptor(
-                name=name, type=ptype, description=desc, read_only=ro, **kw))
+            try:
+                self.declare_parameter(name, default, ParameterDescriptor(
+                    name=name, type=ptype, description=desc, read_only=ro,
+                    dynamic_typing=True, **kw))
+            except (rclpy.exceptions.ParameterException, TypeError) as exc:
+                over = getattr(self, "_parameter_overrides", {}).get(name)
+                got = f" = {over.value!r}" if over is not None else ""
+                raise ValueError(f"{name}{got} is invalid: it must be {allowed(name)}"
+                                 ) from exc
+        for name in PARAMETERS:                 # wrong types pass declare (dynamic typing)
+            why = check_parameter(name, self._p(name))
+            if why:
+                raise ValueError(why)
+        res = self._validate([self.get_parameter(n) for n in PARAMETERS])
+        if not res.successful:
+            raise ValueError(res.reason)
 
     def _p(self, name: str):
         return self.get_parameter(name).value
@@ -290,8 +350,13 @@ class FlutterMonitor(Node):
         return Settings(**{k: float(v) for k, v in vals.items()})
 
     def _validate(self, params) -> SetParametersResult:
-        """Cross-field checks (rclpy already enforced types and ranges); reject with a reason."""
+        """Types, ranges and cross-field checks; reject with a reason that names the
+        parameter and what it accepts (the old value is kept)."""
         new = {p.name: p.value for p in params}
+        for name, value in new.items():
+            why = check_parameter(name, value)
+            if why:
+                return SetParametersResult(successful=False, reason=why)
         try:
             if SETTINGS_PARAMS and any(n in new for n in SETTINGS_PARAMS):
                 self._settings({k: v for k, v in new.items() if k in SETTINGS_PARAMS}).validate()
@@ -304,9 +369,13 @@ class FlutterMonitor(Node):
                  "u_max": new.get("envelope.u_max", self._p("envelope.u_max")),
                  "du": new.get("envelope.speed_step", self._p("envelope.speed_step")),
                  "n_modes": new.get("n_modes", self._p("n_modes"))}
-            Grid(**g)
-            if "recording.directory" in new and not str(new["recording.directory"]).strip():
-                raise ValueError("recording.directory is empty")
+            try:
+                Grid(**g)
+            except ValueError as exc:
+                msg = str(exc)
+                for short, full in _GRID_NAMES:
+                    msg = msg.replace(f"{short} =", f"{full} =").replace(f"{short}]", f"{full}]")
+                raise ValueError(msg) from None
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -970,7 +1039,12 @@ def main(argv: Optional[list] = None) -> int:
     files: list = []
     code = 0
     try:
-        runner = MonitorRunner(FlutterMonitor()).start()
+        try:
+            node = FlutterMonitor()
+        except ValueError as exc:               # a bad parameter: one line, no traceback
+            print(f"foldwing_monitor: invalid parameter: {exc}", file=sys.stderr, flush=True)
+            return 2
+        runner = MonitorRunner(node).start()
         while not stop.wait(0.2):
             if not runner.alive():
                 code = 1

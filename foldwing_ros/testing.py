@@ -116,6 +116,7 @@ class Probe:
         self.pub_cmd = n.create_publisher(Float64, pre + "fold_angle_command", qos)
         self.pub_js = n.create_publisher(JointState, pre + "joint_states", qos)
         self._lock = threading.Lock()
+        self.last_publish_ns = 0                # wall clock of the last publish() (the node's clock)
         self.history: dict[str, list] = {}
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -159,6 +160,7 @@ class Probe:
     # ---- inputs
     def publish(self, fold: Optional[float] = None, speed: Optional[float] = None,
                 command: Optional[float] = None) -> None:
+        self.last_publish_ns = time.time_ns()
         if fold is not None:
             self.pub_fold.publish(self.Float64(data=float(fold)))
         if speed is not None:
@@ -234,6 +236,19 @@ class Probe:
                 lvl = s.level if isinstance(s.level, int) else s.level[0]
                 return lvl, s.message, {kv.key: kv.value for kv in s.values}
         return None
+
+    def diags(self, suffix: str = ": flutter") -> list:
+        """Every received status named ``…suffix`` as (stamp ns, level, message, {k: v})."""
+        with self._lock:
+            arrs = [m for _, m in self.history.get("diagnostics", [])]
+        out = []
+        for arr in arrs:
+            t = arr.header.stamp.sec * 1_000_000_000 + arr.header.stamp.nanosec
+            for s in arr.status:
+                if s.name.endswith(suffix):
+                    lvl = s.level if isinstance(s.level, int) else s.level[0]
+                    out.append((t, lvl, s.message, {kv.key: kv.value for kv in s.values}))
+        return out
 
     def diag(self, suffix: str):
         arr = self.latest("diagnostics")

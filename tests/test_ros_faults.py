@@ -1,0 +1,277 @@
+"""The monitor as its own process under faults, with real rclpy on Fast DDS: inputs that
+stop (STALE within stale_timeout + one period, then recovery), a 10 kHz burst from
+reliable and best-effort publishers (responsive, drops counted, no growing queue), and
+recording that fails on an unwritable directory or a full disk while monitoring goes on.
+
+The node runs in a subprocess so that it has its own GIL, as in the field; the bursts
+come from another process (foldwing_ros.testing.burst) for the same reason."""
+import json
+import math
+import os
+import random
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import pytest
+
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 200)))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="foldwing_roslog_"))
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("rosbags")
+
+from foldwing_core import presets  # noqa: E402
+from foldwing_ros import envelope as E  # noqa: E402
+from foldwing_ros.mcap_tools import is_complete, read_session  # noqa: E402
+from foldwing_ros.testing import (BURST_BASE, TEST_GRID_PARAMS, Probe,  # noqa: E402
+                                  ros_environment, start_burst, start_monitor, stop_process)
+
+GRID = E.Grid(TEST_GRID_PARAMS["envelope.fold_step_deg"], TEST_GRID_PARAMS["envelope.u_max"],
+              TEST_GRID_PARAMS["envelope.speed_step"], TEST_GRID_PARAMS["n_modes"])
+PSI = math.radians(30)
+STALE_TIMEOUT = 0.4
+PUBLISH_RATE = 20.0
+# delivery of the last input and the timer's own lateness on a busy 2-core machine
+SCHEDULING = 0.05
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    cache = str(tmp_path_factory.getbasetemp() / "envelope_cache")
+    E.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=cache)
+    base = tmp_path_factory.mktemp("faults")
+    env = ros_environment(str(base / "ros_log"))
+    rclpy.init()
+    probe = Probe(name="probe_faults")
+    yield {"cache": cache, "base": base, "env": env, "probe": probe}
+    probe.feed(None)
+    probe.close()
+    rclpy.shutdown()
+
+
+def _params(s, **extra):
+    p = dict(TEST_GRID_PARAMS)
+    # diagnostics_rate stays at its default (2 Hz): a change of level must not wait for it
+    p.update({"envelope.cache_dir": s["cache"], "publish_rate": PUBLISH_RATE,
+              "stale_timeout": STALE_TIMEOUT})
+    p.update(extra)
+    return p
+
+
+def _wait_ready(probe, proc, timeout=30.0):
+    assert probe.wait_for(lambda: proc.poll() is None and probe.latest("envelope") is not None
+                          and probe.cli_check.service_is_ready(), timeout), "monitor not up"
+
+
+@pytest.fixture(scope="module")
+def monitor(setup):
+    """One monitor process for the input-fault tests (no recording)."""
+    s = setup
+    s["probe"].clear()
+    mon = start_monitor(_params(s), s["env"], str(s["base"] / "monitor_faults.log"))
+    try:
+        _wait_ready(s["probe"], mon)
+        yield mon
+    finally:
+        s["probe"].feed(None)
+        assert stop_process(mon) == 0
+
+
+def _steady(probe, fold=PSI, speed=10.0):
+    probe.feed(fold, speed)
+    assert probe.wait_for(lambda: probe.check()[0], 10), probe.check()[1]["reason"]
+
+
+def test_inputs_stop_stale_within_timeout_plus_one_period(setup, monitor):
+    probe = setup["probe"]
+    _steady(probe)
+    probe.clear()
+    probe.feed(None)
+    time.sleep(0.1)                               # the feeder thread's last message is out
+    t_last = probe.last_publish_ns
+    assert probe.wait_for(lambda: any(d[1] == 3 for d in probe.diags()), 5), "never STALE"
+    stamps = probe.diags()
+    t_stale = min(t for t, lvl, _, _ in stamps if lvl == 3)
+    # not before stale_timeout, and within stale_timeout + one timer period
+    assert all(lvl != 3 for t, lvl, _, _ in stamps if t <= t_last + STALE_TIMEOUT * 1e9)
+    late = (t_stale - t_last) * 1e-9 - STALE_TIMEOUT
+    assert 0 < late <= 1.0 / PUBLISH_RATE + SCHEDULING, late
+    msg = [m for t, lvl, m, _ in stamps if t == t_stale][0]
+    assert "stale" in msg and "stale_timeout 0.4" in msg
+    ok, chk = probe.check()
+    assert not ok and chk["level"] == "STALE" and chk["warning"] and "stale" in chk["reason"]
+    assert probe.latest("flutter_warning").data is True
+    # recovery by itself: the first good input clears it at the next timer tick
+    probe.clear()
+    t_back = time.time_ns()
+    probe.feed(PSI, 10.0)
+    assert probe.wait_for(lambda: any(d[1] == 0 for d in probe.diags()), 5), "no recovery"
+    t_ok = min(t for t, lvl, _, _ in probe.diags() if lvl == 0)
+    assert (t_ok - t_back) * 1e-9 <= 1.0 / PUBLISH_RATE + 1.0 / 50 + SCHEDULING
+    assert probe.check()[0]
+    assert probe.wait_for(lambda: probe.latest("flutter_warning").data is False, 2)
+
+
+def _fresh_diag(probe, t_ns: int) -> dict:
+    """Key-values of the first flutter status stamped after t_ns (node clock = wall)."""
+    assert probe.wait_for(lambda: any(t > t_ns for t, *_ in probe.diags()), 5)
+    return [d for t, *d in probe.diags() if t > t_ns][0][2]
+
+
+@pytest.mark.parametrize("reliable", [True, False], ids=["reliable", "best_effort"])
+def test_burst_10khz(setup, monitor, reliable):
+    """10 kHz of airspeed for 3 s, far above what the node takes: ~/check keeps
+    answering, every message is either taken or counted as dropped, and the input the
+    node uses stays fresh (keep-last queues: no backlog builds up)."""
+    probe = setup["probe"]
+    probe.feed(PSI, None)                          # fold angle at 50 Hz; airspeed = the burst
+    probe.publish(None, 10.0)
+    d0 = _fresh_diag(probe, time.time_ns() + 100_000_000)
+    proc = start_burst(setup["env"], 10_000.0, 3.0, reliable=reliable, fold=None)
+    samples, rtts = [], []
+    while proc.poll() is None:
+        t = time.monotonic()
+        ok, chk = probe.check(timeout=5.0)         # raises if it does not answer
+        rtts.append(time.monotonic() - t)
+        samples.append((time.time_ns(), chk["airspeed_mps"]))
+        time.sleep(0.05)
+    out, _ = proc.communicate(timeout=30)
+    res = json.loads(out.strip().splitlines()[-1])
+    assert res["matched"] and res["rate_actual_hz"] > 5000, res
+    # the age of the input in use (its send time is in its value) stays bounded
+    ages = [(t - res["t0_ns"]) * 1e-9 - (u - BURST_BASE) for t, u in samples
+            if u is not None and u >= BURST_BASE and res["t0_ns"] + 5e8 < t <= res["t_last_ns"]]
+    assert len(ages) >= 10 and max(ages) < 0.5, ages
+    assert max(rtts) < 2.0, max(rtts)
+    # at the end the node is on the last message at once, not working off a backlog
+    time.sleep(0.3)
+    u_end = probe.check()[1]["airspeed_mps"]
+    if reliable:
+        assert u_end == res["last_airspeed"]
+    else:                                          # best effort may lose the very last one
+        assert res["last_airspeed"] - u_end < 0.01
+    d1 = _fresh_diag(probe, time.time_ns())
+    taken = int(d1["airspeed.received"]) - int(d0["airspeed.received"])
+    dropped = int(d1["airspeed.dropped"]) - int(d0["airspeed.dropped"])
+    # taken + counted drops = sent, but for the few before the node's first take
+    # (the count starts at the first sequence number seen) and, best effort, the tail
+    slack = 10 if reliable else int(0.01 * res["sent"]) + 10
+    assert res["sent"] - slack <= taken + dropped <= res["sent"], (taken, dropped, res["sent"])
+    assert taken < res["sent"] and dropped > 0, (taken, dropped)
+    _steady(probe)
+
+
+# --------------------------------------------------------------------------- recording
+def _can_mount() -> bool:
+    if os.geteuid() != 0 or not shutil.which("unshare"):
+        return False
+    r = subprocess.run(["unshare", "--mount", "--propagation", "private", "sh", "-c",
+                        "mount -t tmpfs -o size=64k tmpfs /mnt && umount /mnt"],
+                       capture_output=True)
+    return r.returncode == 0
+
+
+def _in_mount(directory: str, options: str) -> list:
+    """The monitor command, run in a private mount namespace where ``directory`` is a
+    fresh tmpfs with ``options`` (nothing outside the namespace sees the mount)."""
+    return ["unshare", "--mount", "--propagation", "private", "sh", "-c",
+            f'mount -t tmpfs -o {options} tmpfs "$0" && exec "$@"', directory,
+            sys.executable, "-m", "foldwing_ros.monitor"]
+
+
+def _recording_error_keeps_monitoring(probe, word):
+    assert probe.wait_for(lambda: (probe.diag(": recording") or (0,))[0] == 2, 15), \
+        probe.diag(": recording")
+    lvl, msg, kv = probe.diag(": recording")
+    assert word in msg, msg
+    # the flutter status is not touched by it, and margins keep coming
+    assert probe.wait_for(lambda: probe.check()[0], 10), probe.check()[1]["reason"]
+    n0 = len(probe.since("damping_margin", 0))
+    time.sleep(0.5)
+    assert len(probe.since("damping_margin", 0)) > n0 + 5
+    assert probe.flutter_diag()[0] == 0
+    return msg
+
+
+def test_unwritable_directory(setup):
+    """Recording cannot start: ERROR on the recording status with the reason; the
+    monitor runs on.  As root (which ignores file modes) the directory is a read-only
+    tmpfs in the monitor's own mount namespace."""
+    s = setup
+    probe = s["probe"]
+    d = s["base"] / "readonly"
+    d.mkdir()
+    if _can_mount():
+        exe = _in_mount(str(d), "ro,size=64k")
+    elif os.geteuid() != 0:
+        d.chmod(0o500)
+        exe = None
+    else:
+        pytest.skip("root without mount namespaces: no unwritable directory to be had")
+    probe.clear()
+    mon = start_monitor(_params(s, **{"recording.enabled": True, "recording.directory": str(d)}),
+                        s["env"], str(s["base"] / "monitor_readonly.log"), executable=exe)
+    try:
+        _wait_ready(probe, mon)
+        probe.feed(PSI, 12.0)
+        msg = _recording_error_keeps_monitoring(probe, "not writable")
+        assert "recording not started" in msg
+        ok, why = probe.set_recording(True)            # asked again: a clear no, not a crash
+        assert not ok and "not writable" in why
+        assert mon.poll() is None
+    finally:
+        probe.feed(None)
+        rc = stop_process(mon)
+        d.chmod(0o700)
+    assert rc == 0
+    assert not list(d.glob("*.mcap"))
+
+
+def test_full_disk(setup):
+    """A 256 KiB tmpfs fills up mid-session: recording stops with ERROR (ENOSPC), the
+    monitor runs on, and the file up to there is valid for mcap and rosbags, before
+    and after ``foldwing mcap recover``."""
+    if not _can_mount():
+        pytest.skip("no mount namespace here; test_ros_recording covers a file-size limit")
+    from pathlib import Path
+    from rosbags.highlevel import AnyReader
+    s = setup
+    probe = s["probe"]
+    d = s["base"] / "smalldisk"
+    d.mkdir()
+    probe.clear()
+    mon = start_monitor(_params(s, **{"recording.enabled": True, "recording.directory": str(d),
+                                      "diagnostics_rate": 20.0}),
+                        s["env"], str(s["base"] / "monitor_full.log"),
+                        executable=_in_mount(str(d), "size=256k"))
+    copy = s["base"] / "full_copy.mcap"
+    msg = ""
+    try:
+        _wait_ready(probe, mon)
+        probe.feed(PSI, 12.0, rate=200.0)
+        msg = _recording_error_keeps_monitoring(probe, "No space left on device")
+        # the file lives in the monitor's namespace: read it through /proc/PID/root
+        inside = Path(f"/proc/{mon.pid}/root") / str(d).lstrip("/")
+        (f,) = list(inside.glob("foldwing_*.mcap"))
+        shutil.copyfile(f, copy)
+        assert mon.poll() is None
+    finally:
+        probe.feed(None)
+        rc = stop_process(mon)
+    assert rc == 0, msg
+    size = copy.stat().st_size
+    assert 200_000 < size <= 256 * 1024
+    n = sum(1 for _ in read_session(str(copy)))
+    assert n > 500                                   # linear read, up to the cut
+    with AnyReader([copy]) as reader:
+        assert sum(1 for _ in reader.messages()) == n
+    r = subprocess.run([sys.executable, "-m", "foldwing_ros.mcap_tools", "recover", str(copy)],
+                       env=s["env"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert is_complete(str(copy)) and sum(1 for _ in read_session(str(copy))) == n
+    with AnyReader([copy]) as reader:
+        assert sum(1 for _ in reader.messages()) == n
