@@ -173,24 +173,34 @@ def test_replay_ok_and_detects_tampering(session, setup, tmp_path):
     assert "MISMATCH" in r.stdout and "damping_margin" in r.stdout and "REPLAY FAILED" in r.stdout
 
 
+KILL_SEED = 20261213          # fixed: the same kill moments every run (printed on failure)
+
+
 def test_kill_9_loses_at_most_a_second(setup):
-    """kill -9 at random moments: every file is readable after recover and has every
-    message up to (at most) one second before the kill."""
+    """kill -9 at random moments in 5 trials: every file is readable (mcap and rosbags)
+    after ``foldwing mcap recover``, with every message up to at most one second before
+    the kill, and none missing before that."""
+    from pathlib import Path
+    from rosbags.highlevel import AnyReader
     s = setup
-    rng = random.Random(int(os.environ["ROS_DOMAIN_ID"]))
-    for trial in range(3):
+    rng = random.Random(KILL_SEED)
+    for trial in range(5):
+        delay = rng.uniform(0.3, 3.0)
         d = s["base"] / f"kill{trial}"
         d.mkdir()
+        # a slow session (25 Hz input, diagnostics at 2 Hz) fills a 64 KiB chunk in
+        # seconds: only the timed flush keeps the loss under a second
         mon = start_monitor(_params(s, **{"recording.enabled": True,
                                           "recording.directory": str(d),
-                                          "recording.flush_period": 0.5}),
+                                          "recording.flush_period": 0.5,
+                                          "diagnostics_rate": 2.0}),
                             s["env"], str(s["base"] / f"monitor_kill{trial}.log"))
         try:
             _wait_ready(s["probe"], mon)
-            sim = _sim(s, script="sweep", rate=100.0)
+            sim = _sim(s, script="sweep", rate=25.0)
             assert s["probe"].wait_for(lambda: s["probe"].check()[1]["airspeed_mps"] is not None,
                                        20), "sim_controller did not reach the monitor"
-            time.sleep(rng.uniform(1.0, 3.0))
+            time.sleep(delay)
             t_kill = time.time_ns()
             mon.send_signal(signal.SIGKILL)
             mon.wait(10)
@@ -199,13 +209,23 @@ def test_kill_9_loses_at_most_a_second(setup):
                 mon.kill()
             sim.terminate()
             sim.wait(10)
+        what = (trial, round(delay, 3))
         (f,) = list(d.glob("foldwing_*.mcap"))
-        assert not is_complete(str(f))
-        res = recover(str(f))
-        assert is_complete(str(f)) and res.messages > 0
-        last = max(m.log_time for m in read_session(str(f)))
-        assert t_kill - last <= 1_000_000_000, (trial, (t_kill - last) * 1e-9)
-        assert sum(1 for m in read_session(str(f)) if m.topic == "/airspeed") > 50
+        assert not is_complete(str(f)), what
+        r = subprocess.run([sys.executable, "-m", "foldwing_ros.mcap_tools", "recover", str(f)],
+                           env=s["env"], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, (what, r.stdout + r.stderr)
+        assert is_complete(str(f)), what
+        msgs = list(read_session(str(f)))
+        last = max((m.log_time for m in msgs), default=0)
+        assert t_kill - last <= 1_000_000_000, (what, (t_kill - last) * 1e-9)
+        with AnyReader([Path(f)]) as reader:
+            assert sum(1 for _ in reader.messages()) == len(msgs), what
+        # nothing lost before the cut: the 25 Hz airspeed has no gap anywhere
+        t_air = [m.log_time for m in msgs if m.topic == "/airspeed"]
+        assert len(t_air) >= 5, what
+        gaps = [b - a for a, b in zip(t_air, t_air[1:])]
+        assert max(gaps) < 450_000_000, (what, max(gaps) * 1e-9)    # a lost chunk: >= 0.5 s
 
 
 def test_recording_failures_keep_monitoring(setup):
