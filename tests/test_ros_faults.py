@@ -275,3 +275,23 @@ def test_full_disk(setup):
     assert is_complete(str(copy)) and sum(1 for _ in read_session(str(copy))) == n
     with AnyReader([copy]) as reader:
         assert sum(1 for _ in reader.messages()) == n
+
+
+@pytest.mark.parametrize("arg, words", [
+    ("stale_timeout:=fast", ["stale_timeout", "wrong type", "[0.01, 3600]"]),
+    ("n_modes:=99", ["n_modes", "[1, 12]"]),
+    ("warn_speed_margin:=0.01", ["warn_speed_margin", "critical_speed_margin"]),
+    ("aero_model:=potential_flow", ["aero_model", "unsteady"])])
+def test_bad_parameter_at_start_up(setup, arg, words):
+    """A bad parameter on the command line: one line naming it and what it accepts,
+    exit status 2, no traceback."""
+    r = subprocess.run([sys.executable, "-m", "foldwing_ros.monitor", "--ros-args", "-p",
+                        f"envelope.cache_dir:={setup['cache']}", "-p", arg],
+                       env=setup["env"], capture_output=True, text=True, timeout=60)
+    out = r.stdout + r.stderr
+    assert r.returncode == 2, out
+    assert "Traceback" not in out
+    line = [x for x in r.stderr.splitlines() if "invalid parameter" in x]
+    assert len(line) == 1, out
+    for w in words:
+        assert w in line[0], line[0]

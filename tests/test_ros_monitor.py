@@ -142,30 +142,52 @@ def test_check_json(probe):
 
 
 def test_invalid_inputs_are_counted_and_fail_safe(probe):
+    """Each kind of bad input: counted per kind in /diagnostics, never used (the state
+    keeps the last valid value), fail safe (~/check false with the reason, warning on),
+    never fatal, and good input clears it by itself."""
     settle(probe, math.radians(30), 10.0)
     base = probe.flutter_diag()[2]
-    cases = [(float("nan"), None, "fold_angle.invalid.nan"),
-             (None, float("inf"), "airspeed.invalid.inf"),
-             (None, -3.0, "airspeed.invalid.negative"),
-             (2.0, None, "fold_angle.invalid.out_of_range")]
-    for fold, speed, key in cases:
+    cases = [(float("nan"), None, "fold_angle.invalid.nan", "fold_angle invalid (nan"),
+             (float("-inf"), None, "fold_angle.invalid.inf", "fold_angle invalid (inf"),
+             (2.0, None, "fold_angle.invalid.out_of_range", "fold_angle invalid (out_of_range"),
+             (-0.1, None, "fold_angle.invalid.out_of_range", "fold_angle invalid (out_of_range"),
+             (None, float("nan"), "airspeed.invalid.nan", "airspeed invalid (nan"),
+             (None, float("inf"), "airspeed.invalid.inf", "airspeed invalid (inf"),
+             (None, -3.0, "airspeed.invalid.negative", "airspeed invalid (negative")]
+    for fold, speed, key, reason in cases:
         probe.feed(None)
         time.sleep(0.05)
+        n0 = int(probe.flutter_diag()[2].get(key, 0))
         probe.publish(math.radians(30) if fold is None else fold,
                       10.0 if speed is None else speed)
         time.sleep(0.15)
         ok, chk = probe.check()
-        assert not ok and chk["level"] == "ERROR" and "invalid" in chk["reason"]
-        assert chk["warning"]
-        assert probe.wait_for(lambda: int(probe.flutter_diag()[2].get(key, 0))
-                              > int(base.get(key, 0)), 3)
+        assert not ok and chk["level"] == "ERROR" and reason in chk["reason"], (key, chk)
+        assert chk["warning"] and probe.latest("flutter_warning").data is True
+        # never used: the last valid state stands
+        assert chk["fold_angle_rad"] == pytest.approx(math.radians(30)) and \
+            chk["airspeed_mps"] == 10.0, (key, chk)
+        assert probe.wait_for(lambda: int(probe.flutter_diag()[2].get(key, 0)) == n0 + 1, 3), key
+        lvl, msg, _ = probe.flutter_diag()
+        assert lvl == 2 and reason in msg
         settle(probe, math.radians(30), 10.0, seconds=0.3)
         assert probe.check()[0], "recovers by itself with good input"
+    kv = probe.flutter_diag()[2]
+    assert int(kv["fold_angle.invalid"]) - int(base.get("fold_angle.invalid", 0)) == 4
+    assert int(kv["airspeed.invalid"]) - int(base.get("airspeed.invalid", 0)) == 3
+    # a valid airspeed above the envelope: not an input error, but outside what it knows
+    settle(probe, math.radians(30), 45.0, seconds=0.3)
+    ok, chk = probe.check()
+    assert not ok and chk["level"] == "ERROR" and "outside the envelope" in chk["reason"]
+    assert chk["warning"]
     # a JointState without the fold joint
+    settle(probe, math.radians(30), 10.0, seconds=0.3)
     probe.feed(None)
+    n0 = int(probe.flutter_diag()[2].get("joint_states.invalid.missing_joint", 0))
     probe.publish_joints(["shoulder"], [0.3])
     assert probe.wait_for(lambda: int(probe.flutter_diag()[2].get(
-        "joint_states.invalid.missing_joint", 0)) >= 1, 3)
+        "joint_states.invalid.missing_joint", 0)) == n0 + 1, 3)
+    assert probe.check()[1]["fold_angle_rad"] == pytest.approx(math.radians(30))
     # with it: used as the fold angle
     for _ in range(10):
         probe.publish_joints(["shoulder", "fold"], [0.3, math.radians(45)])
@@ -173,6 +195,7 @@ def test_invalid_inputs_are_counted_and_fail_safe(probe):
         time.sleep(0.02)
     assert probe.check()[1]["fold_angle_rad"] == pytest.approx(math.radians(45))
     settle(probe, math.radians(30), 10.0, seconds=0.3)
+    assert probe.check()[0]
 
 
 def test_stale_then_recovery(probe):
@@ -212,25 +235,70 @@ def test_best_effort_publisher_connects(node, probe):
         be.close()
 
 
-def test_parameters_validated(node, probe):
-    bad = [({"warn_speed_margin": 0.01}, "warn_speed_margin"),      # below critical
-           ({"aero_model": "potential_flow"}, "aero_model"),
-           ({"wing": "no_such_wing"}, "wing"),
-           ({"stale_timeout": -1.0}, None),                          # out of descriptor range
-           ({"n_modes": 99}, None)]
-    for params, word in bad:
-        (ok, reason), = probe.set_parameters(params)
-        assert not ok and reason, params
-        if word:
-            assert word in reason
-        name = next(iter(params))
-        assert node.get_parameter(name).value != params[name]
+def test_parameters_validated(node, probe, tmp_path):
+    """Every kind of invalid set_parameters is rejected with a reason that names the
+    parameter (and its range, where it has one); the old value is kept and the node
+    goes on serving."""
+    bad_yaml = tmp_path / "bad.yaml"
+    bad_yaml.write_text("c: [0.08\n")
+    bad = [({"stale_timeout": "fast"}, ["stale_timeout", "wrong type", "[0.01, 3600]"]),
+           ({"stale_timeout": 1}, ["stale_timeout", "write 1.0", "[0.01, 3600]"]),
+           ({"n_modes": 4.0}, ["n_modes", "wrong type", "[1, 12]"]),
+           ({"recording.enabled": "yes"}, ["recording.enabled", "true or false"]),
+           ({"stale_timeout": -1.0}, ["stale_timeout", "0.01", "3600"]),
+           ({"stale_timeout": float("nan")}, ["stale_timeout"]),
+           ({"n_modes": 99}, ["n_modes", "12"]),
+           ({"publish_rate": 5000.0}, ["publish_rate", "1000"]),
+           ({"warn_speed_margin": 0.01}, ["warn_speed_margin", "critical_speed_margin"]),
+           ({"aero_model": "potential_flow"}, ["aero_model", "quasi_steady"]),
+           ({"wing": "no_such_wing"}, ["wing", "duke"]),
+           ({"wing": str(tmp_path / "missing.yaml")}, ["missing.yaml"]),
+           ({"wing": str(bad_yaml)}, ["bad.yaml"]),
+           ({"fold_joint": " "}, ["fold_joint", "empty"]),
+           ({"recording.directory": ""}, ["recording.directory", "empty"]),
+           ({"topics.airspeed": "other"}, ["topics.airspeed", "read-only"])]
+    for params, words in bad:
+        old = {k: node.get_parameter(k).value for k in params}
+        results = probe.set_parameters(params)
+        assert not any(ok for ok, _ in results), params
+        reason = " ".join(r for _, r in results)
+        for w in words:
+            assert w in reason, (params, reason)
+        for k, v in old.items():
+            assert node.get_parameter(k).value == v or (v != v and node.get_parameter(k).value
+                                                         != node.get_parameter(k).value)
+    settle(probe, math.radians(30), 10.0, seconds=0.3)
+    assert probe.check()[0]                        # still serving, unchanged
     (ok, reason), = probe.set_parameters({"warn_speed_margin": 0.2})
     assert ok
     assert node.logic.settings.warn_speed_margin == 0.2
     assert json.loads(probe.latest("config").data)["settings"]["warn_speed_margin"] == 0.2
     (ok, _), = probe.set_parameters({"warn_speed_margin": 0.15})
     assert ok
+
+
+def test_envelope_change_keeps_old_one_serving(node, probe):
+    """A valid change that needs a new envelope (not cached: built from the core): the
+    old envelope serves meanwhile, flagged (WARN, reason says so), then the new one
+    takes over by itself."""
+    settle(probe, math.radians(30), 10.0)
+    old_key = probe.check()[1]["envelope"]
+    (ok, reason), = probe.set_parameters({"envelope.u_max": 41.0})
+    assert ok, reason
+    time.sleep(0.2)
+    ok, chk = probe.check()
+    assert not ok and chk["level"] == "WARN" and chk["warning"]
+    assert "envelope rebuilding" in chk["reason"] and "serving the previous one" in chk["reason"]
+    assert chk["envelope"] == old_key and chk["damping_margin"] is not None
+    assert chk["speed_margin"] is not None
+    assert probe.wait_for(lambda: probe.check()[1]["envelope"] != old_key, 120,
+                          keep_publishing=(math.radians(30), 10.0)), "new envelope never came"
+    assert probe.wait_for(lambda: probe.check()[0], 3, keep_publishing=(math.radians(30), 10.0))
+    assert json.loads(probe.latest("config").data)["grid"]["u_max"] == 41.0
+    (ok, _), = probe.set_parameters({"envelope.u_max": 40.0})        # cached: back at once
+    assert ok
+    assert probe.wait_for(lambda: probe.check()[1]["envelope"] == old_key
+                          and probe.check()[0], 30, keep_publishing=(math.radians(30), 10.0))
 
 
 def test_reload_keeps_serving(node, probe):
