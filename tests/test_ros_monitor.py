@@ -355,3 +355,25 @@ def test_set_recording_and_replay(node, probe):
     assert rep.ok, rep.text()
     assert rep.inputs > 80 and rep.outputs_compared > 100 and rep.exact_checked > 0
     assert "ERROR" in rep.levels and "OK" in rep.levels
+
+
+def test_exact_solver_not_converged_is_error(node, probe):
+    """An exact refinement that did not converge at the current state: ~/check false
+    with the reason, warning on, ERROR in /diagnostics; a converged one clears it."""
+    psi, U = math.radians(30), 12.0
+    (ok, _), = probe.set_parameters({"exact_rate": 0.0})      # only our result below
+    try:
+        settle(probe, psi, U, seconds=0.3)
+        assert probe.check()[0]
+        eta = eigenvalues(presets.duke(psi), "unsteady", U, n=4)
+        key = node.logic.envelope.key
+        node._exact_state_cb(E.ExactState(psi, U, eta, False, "newton", 0.01), key)
+        assert probe.wait_for(lambda: not probe.check()[0], 3)
+        ok, chk = probe.check()
+        assert chk["level"] == "ERROR" and chk["warning"] and "did not converge" in chk["reason"]
+        assert probe.wait_for(lambda: (probe.flutter_diag()[0] == 2
+                                       and "did not converge" in probe.flutter_diag()[1]), 3)
+        node._exact_state_cb(E.ExactState(psi, U, eta, True, "newton", 0.01), key)
+        assert probe.wait_for(lambda: probe.check()[0], 3, keep_publishing=(psi, U))
+    finally:
+        (ok, _), = probe.set_parameters({"exact_rate": 20.0})
