@@ -56,12 +56,17 @@ def rss_mb(pid: int) -> dict:
     return out
 
 
-def children(pid: int) -> list[int]:
+def children(pid: int) -> list:
+    """Child processes of ``pid`` (of all its threads: the exact solver's child is
+    started from a worker thread)."""
+    out = []
     try:
-        with open(f"/proc/{pid}/task/{pid}/children") as f:
-            return [int(x) for x in f.read().split()]
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{tid}/children") as f:
+                out += [int(x) for x in f.read().split()]
     except OSError:
-        return []
+        pass
+    return out
 
 
 def pct(x, qs=(50, 99, 100)):
