@@ -94,6 +94,8 @@ class Bench:
             lambda m: self.margins.append((time.time_ns(), m.data)), qos)
         self.params = ["--params-file", os.path.join(ROOT, "config", "monitor.yaml")]
         self.extra = {"log_period": 0.0}
+        if args.thread_priority:
+            self.extra["thread_priority"] = args.thread_priority
         if args.cache_dir:
             self.extra["envelope.cache_dir"] = args.cache_dir
         self.mon = None
@@ -104,16 +106,36 @@ class Bench:
         cmd = [sys.executable, "-m", "foldwing_ros.monitor"]
         log = open(os.path.join(self.tmp, f"monitor_{tag}.log"), "ab")
         full = cmd + ["--ros-args"] + self.params + _param_args(self.extra)
-        return subprocess.Popen(full, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+        env = dict(self.env)
+        if self.args.monitor_path:               # another foldwing_ros, for a comparison
+            env["PYTHONPATH"] = self.args.monitor_path
+        return subprocess.Popen(full, env=env, stdout=log, stderr=subprocess.STDOUT)
 
     # ---- 1. start-up
+    def ready_after(self, tag: str, t_wall0: float) -> float:
+        """s from Popen to the node's 'envelope … ready' log line (its own start-up,
+        without DDS discovery)."""
+        import re
+        try:
+            with open(os.path.join(self.tmp, f"monitor_{tag}.log")) as f:
+                for line in f:
+                    m = re.match(r"\[INFO\] \[(\d+\.\d+)\] \[foldwing_monitor\]: envelope .* ready",
+                                 line)
+                    if m:
+                        return float(m.group(1)) - t_wall0
+        except OSError:
+            pass
+        return math.nan
+
     def startup(self, n=3):
         times = []
+        self.ready = []
         time.sleep(self.args.warmup)
         for i in range(n):
             self.probe.clear()
             self.probe.feed(PSI, 10.0, rate=100.0)
             t0 = time.monotonic()
+            t_wall0 = time.time()
             mon = self.start(f"startup{i}")
             ok = self.probe.wait_for(
                 lambda: any(math.isfinite(m.data)
@@ -121,6 +143,7 @@ class Bench:
             t1 = min((t for t, m in self.probe.history.get("damping_margin", [])
                       if t >= t0 and math.isfinite(m.data)), default=math.nan)
             times.append(t1 - t0 if ok else math.nan)
+            self.ready.append(self.ready_after(f"startup{i}", t_wall0))
             if i < n - 1:
                 stop_process(mon)
                 self.probe.feed(None)
@@ -245,8 +268,10 @@ class Bench:
                 "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cpus, "
                            f"{platform.platform()}, Python {platform.python_version()}",
                 "executor": a.executor or os.environ.get("FOLDWING_EXECUTOR", "default"),
+                "monitor": a.monitor_path or "this tree",
+                "rt_priority": a.thread_priority,
                 "loadavg_before": load0, "loadavg_after": load1,
-                "startup_s": st, "phases": phases, "rss_mb": rss, "rss_after_rebuild_mb":
+                "startup_s": st, "ready_s": self.ready, "phases": phases, "rss_mb": rss, "rss_after_rebuild_mb":
                 rss_after, "children_rss_mb": kids, "rebuild": rb}
 
 
@@ -259,6 +284,11 @@ def table(r: dict) -> str:
     rows.append(("start-up to first margin, cached envelope", "<= 3 s",
                  f"median {f(float(np.median(st)))} s, max {f(max(st))} s ({len(st)} starts)"
                  if st else "n/a", bool(st) and max(st) <= 3.0))
+    rd = [x for x in r.get("ready_s", []) if math.isfinite(x)]
+    if rd:
+        rows.append(("  of which the node's own start-up (to envelope ready)", "(for reference)",
+                     f"median {f(float(np.median(rd)))} s, max {f(max(rd))} s; the rest is "
+                     f"DDS discovery", None))
     for ph in r["phases"]:
         q = "reliable" if ph["reliable"] else "best effort"
         n = ph["node_ms"]
@@ -303,7 +333,10 @@ def table(r: dict) -> str:
                  f"{f(rss, '.0f')} MB (peak {f(hwm, '.0f')} MB); exact child {kids} MB",
                  hwm <= 200))
     w = [max(len(x[i]) for x in rows) for i in range(3)]
-    lines = [f"# {r['date_utc']}; {r['machine']}; executor {r['executor']}",
+    lines = [f"# {r['date_utc']}; {r['machine']}; monitor from {r['monitor']}, "
+             f"executor {r['executor']}"
+             + (f", thread_priority {r['rt_priority']} (SCHED_FIFO)" if r.get("rt_priority")
+                else ""),
              "# load average before " + " ".join(f"{x:.2f}" for x in r["loadavg_before"]) +
              ", after " + " ".join(f"{x:.2f}" for x in r["loadavg_after"]),
              f"{'case':{w[0]}}  {'target':{w[1]}}  {'measured':{w[2]}}  met",
@@ -324,7 +357,12 @@ def main(argv=None):
     ap.add_argument("--best-effort", action="store_true", help="also best-effort publishers")
     ap.add_argument("--executor", default="", help="FOLDWING_EXECUTOR for the node")
     ap.add_argument("--cache-dir", default="", help="envelope cache (default: the user cache)")
+    ap.add_argument("--monitor-path", default="",
+                    help="PYTHONPATH for the monitor only: a directory with another "
+                         "foldwing_ros (e.g. from git archive) to compare against")
     ap.add_argument("--tmp", default=None)
+    ap.add_argument("--thread-priority", type=int, default=0,
+                    help="the node's thread_priority parameter (SCHED_FIFO; 0 = normal)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     r = Bench(a).run()

@@ -131,6 +131,9 @@ PARAMETERS = {
     "recording.flush_period": (0.5, "s between chunk flushes (at most this much is lost on a "
                                     "crash)", _frange(0.05, 1.0), False),
     "fold_joint": ("fold", "name of the fold hinge in joint_states", None, False),
+    "thread_priority": (0, "SCHED_FIFO priority of the node's threads at start-up (0 = normal "
+                           "scheduling; needs CAP_SYS_NICE or an rtprio limit)", _irange(0, 99),
+                        True),
     "topics.fold_angle": ("fold_angle", "fold angle input (std_msgs/Float64, rad)", None, True),
     "topics.airspeed": ("airspeed", "airspeed input (std_msgs/Float64, m/s)", None, True),
     "topics.fold_angle_command": ("fold_angle_command",
@@ -143,19 +146,19 @@ PARAMETERS = {
 def allowed(name: str) -> str:
     """What parameter ``name`` accepts, in words (for rejection reasons)."""
     default, _, rng, ro = PARAMETERS[name]
-    if ro:
-        return "read-only (set it at start-up)"
     if name == "aero_model":
-        return "one of " + ", ".join(MODELS)
-    if name == "wing":
-        return "a preset name (duke, goland) or a .yaml/.yml/.json wing file"
-    if isinstance(default, bool):
-        return "true or false"
-    if isinstance(default, (int, float)):
+        text = "one of " + ", ".join(MODELS)
+    elif name == "wing":
+        text = "a preset name (duke, goland) or a .yaml/.yml/.json wing file"
+    elif isinstance(default, bool):
+        text = "true or false"
+    elif isinstance(default, (int, float)):
         lo, hi = rng[0].from_value, rng[0].to_value
         kind = "an integer" if isinstance(default, int) else "a floating-point number"
-        return f"{kind} in [{lo:g}, {hi:g}]"
-    return "a string"
+        text = f"{kind} in [{lo:g}, {hi:g}]"
+    else:
+        text = "a string"
+    return text + (" (read-only: set it at start-up)" if ro else "")
 
 
 def check_parameter(name: str, value) -> Optional[str]:
@@ -1018,6 +1021,27 @@ class MonitorRunner:
         return files
 
 
+def prioritise(priority: int, logger) -> bool:
+    """Real-time (SCHED_FIFO) scheduling for every thread of this process as it is now:
+    the input loop, the control executor, the DDS threads, the exact worker's thread.
+
+    On a loaded machine the latency tail is the wait for a CPU, not the node's work
+    (docs/performance.md).  SCHED_RESET_ON_FORK: whatever these threads start later,
+    threads or processes (the solver children, the recorder), runs at normal priority,
+    so the CPU-heavy solvers never run real-time.  False (and a warning) if not permitted.
+    """
+    policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), policy, os.sched_param(int(priority)))
+    except (OSError, AttributeError) as exc:
+        logger.warning(f"thread_priority {priority} not applied ({exc}): running at normal "
+                       f"priority; it needs CAP_SYS_NICE or an rtprio limit")
+        return False
+    logger.info(f"threads at SCHED_FIFO priority {priority}")
+    return True
+
+
 def main(argv: Optional[list] = None) -> int:
     """Entry point of ``ros2 run foldwing_ros monitor`` and ``python -m foldwing_ros.monitor``.
 
@@ -1045,6 +1069,8 @@ def main(argv: Optional[list] = None) -> int:
             print(f"foldwing_monitor: invalid parameter: {exc}", file=sys.stderr, flush=True)
             return 2
         runner = MonitorRunner(node).start()
+        if node.get_parameter("thread_priority").value:
+            prioritise(node.get_parameter("thread_priority").value, node.get_logger())
         while not stop.wait(0.2):
             if not runner.alive():
                 code = 1

@@ -165,6 +165,34 @@ def test_burst_10khz(setup, monitor, reliable):
     _steady(probe)
 
 
+def test_stale_while_envelope_builds_then_ok(setup):
+    """No envelope yet (built from the core, no cache): inputs arrive but the monitor
+    cannot vouch for them, so STALE with the reason; OK by itself once it is built."""
+    s = setup
+    probe = s["probe"]
+    probe.clear()
+    mon = start_monitor(_params(s, **{"envelope.use_cache": False}), s["env"],
+                        str(s["base"] / "monitor_build.log"))
+    try:
+        assert probe.wait_for(lambda: mon.poll() is None and probe.cli_check.service_is_ready(),
+                              30)
+        probe.feed(PSI, 10.0)
+        time.sleep(0.3)
+        ok, chk = probe.check()
+        assert probe.latest("envelope") is None, "built before the first check: grid too small"
+        assert not ok and chk["level"] == "STALE" and chk["warning"]
+        assert "envelope not ready (building" in chk["reason"], chk["reason"]
+        assert chk["damping_margin"] is None
+        assert probe.wait_for(lambda: (probe.flutter_diag() or (0,))[0] == 3, 3)
+        assert "envelope not ready" in probe.flutter_diag()[1]
+        assert probe.wait_for(lambda: probe.check()[0], 120), probe.check()[1]["reason"]
+        assert probe.latest("envelope") is not None and probe.flutter_diag()[0] == 0
+    finally:
+        probe.feed(None)
+        rc = stop_process(mon)
+    assert rc == 0
+
+
 # --------------------------------------------------------------------------- recording
 def _can_mount() -> bool:
     if os.geteuid() != 0 or not shutil.which("unshare"):
@@ -265,8 +293,12 @@ def test_full_disk(setup):
     assert rc == 0, msg
     size = copy.stat().st_size
     assert 200_000 < size <= 256 * 1024
-    n = sum(1 for _ in read_session(str(copy)))
+    msgs = list(read_session(str(copy)))
+    n = len(msgs)
     assert n > 500                                   # linear read, up to the cut
+    # nothing lost before the cut: the 200 Hz airspeed is there without a gap
+    t_air = [m.log_time for m in msgs if m.topic == "/airspeed"]
+    assert len(t_air) > 100 and max(b - a for a, b in zip(t_air, t_air[1:])) < 200_000_000
     with AnyReader([copy]) as reader:
         assert sum(1 for _ in reader.messages()) == n
     r = subprocess.run([sys.executable, "-m", "foldwing_ros.mcap_tools", "recover", str(copy)],
