@@ -215,6 +215,12 @@ class Probe:
                              "exact/state")}
             self.history = keep
 
+    def forget(self, *topics: str) -> None:
+        """Drop the history of these topics, latched ones included (``clear`` keeps those)."""
+        with self._lock:
+            for t in topics:
+                self.history.pop(t, None)
+
     def wait_for(self, pred: Callable[[], bool], timeout: float = 10.0, period: float = 0.05,
                  keep_publishing: Optional[tuple] = None) -> bool:
         t_end = time.monotonic() + timeout

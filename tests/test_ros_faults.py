@@ -171,6 +171,7 @@ def test_stale_while_envelope_builds_then_ok(setup):
     s = setup
     probe = s["probe"]
     probe.clear()
+    probe.forget("envelope")                      # the last monitor's, latched
     mon = start_monitor(_params(s, **{"envelope.use_cache": False}), s["env"],
                         str(s["base"] / "monitor_build.log"))
     try:

@@ -275,9 +275,13 @@ def test_recording_failures_keep_monitoring(setup):
         probe.feed(None)
         rc = stop_process(mon)
     assert rc == 0
+    from pathlib import Path
+    from rosbags.highlevel import AnyReader
     size = os.path.getsize(path)
     assert size <= limit
     n = sum(1 for _ in read_session(path))
     assert n > 100                                   # readable as is, up to the cut
+    with AnyReader([Path(path)]) as reader:          # and validly ended: a strict reader too
+        assert sum(1 for _ in reader.messages()) == n
     res = recover(path, output=path + ".fixed.mcap")
     assert is_complete(path + ".fixed.mcap") and res.messages == n
