@@ -351,7 +351,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="length of each rate phase")
     ap.add_argument("--starts", type=int, default=3)
-    ap.add_argument("--warmup", type=float, default=0.0,
+    ap.add_argument("--warmup", type=float, default=2.0,
                     help="s between this process's node coming up and the first start")
     ap.add_argument("--skip-rebuild", action="store_true")
     ap.add_argument("--best-effort", action="store_true", help="also best-effort publishers")
