@@ -57,7 +57,7 @@ def _params(s, **extra):
     p = dict(TEST_GRID_PARAMS)
     # diagnostics_rate stays at its default (2 Hz): a change of level must not wait for it
     p.update({"envelope.cache_dir": s["cache"], "publish_rate": PUBLISH_RATE,
-              "stale_timeout": STALE_TIMEOUT})
+              "stale_timeout": STALE_TIMEOUT, "recording.directory": str(s["base"])})
     p.update(extra)
     return p
 
@@ -67,11 +67,14 @@ def _wait_ready(probe, proc, timeout=30.0):
                           and probe.cli_check.service_is_ready(), timeout), "monitor not up"
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def monitor(setup):
-    """One monitor process for the input-fault tests (no recording)."""
+    """A monitor process for one input-fault test (no recording).  One per test: the
+    recording tests start monitors of the same name, and two at once would answer
+    each other's service calls."""
     s = setup
     s["probe"].clear()
+    s["probe"].forget("envelope")                 # latched by the last monitor
     mon = start_monitor(_params(s), s["env"], str(s["base"] / "monitor_faults.log"))
     try:
         _wait_ready(s["probe"], mon)
@@ -171,23 +174,32 @@ def test_stale_while_envelope_builds_then_ok(setup):
     s = setup
     probe = s["probe"]
     probe.clear()
-    probe.forget("envelope")                      # the last monitor's, latched
-    mon = start_monitor(_params(s, **{"envelope.use_cache": False}), s["env"],
-                        str(s["base"] / "monitor_build.log"))
+    probe.forget("envelope")                      # latched by the last monitor
+    # a finer grid on one worker than the other tests: a build of several seconds, so
+    # the window is there even when DDS discovery of the new node is slow
+    mon = start_monitor(_params(s, **{"envelope.use_cache": False, "envelope.workers": 1,
+                                      "envelope.fold_step_deg": 7.5}),
+                        s["env"], str(s["base"] / "monitor_build.log"))
     try:
+        probe.feed(PSI, 10.0)
         assert probe.wait_for(lambda: mon.poll() is None and probe.cli_check.service_is_ready(),
                               30)
-        probe.feed(PSI, 10.0)
-        time.sleep(0.3)
-        ok, chk = probe.check()
-        assert probe.latest("envelope") is None, "built before the first check: grid too small"
-        assert not ok and chk["level"] == "STALE" and chk["warning"]
-        assert "envelope not ready (building" in chk["reason"], chk["reason"]
-        assert chk["damping_margin"] is None
-        assert probe.wait_for(lambda: (probe.flutter_diag() or (0,))[0] == 3, 3)
-        assert "envelope not ready" in probe.flutter_diag()[1]
-        assert probe.wait_for(lambda: probe.check()[0], 120), probe.check()[1]["reason"]
-        assert probe.latest("envelope") is not None and probe.flutter_diag()[0] == 0
+        seen = []
+        t_end = time.monotonic() + 120
+        while time.monotonic() < t_end:
+            ok, chk = probe.check()
+            if ok:
+                break
+            seen.append(chk)
+            time.sleep(0.1)
+        assert ok, seen[-1]["reason"] if seen else "no answer"
+        building = [c for c in seen if "envelope not ready (building" in c["reason"]]
+        assert building, [c["reason"] for c in seen]
+        assert all(c["level"] == "STALE" and c["warning"] and c["damping_margin"] is None
+                   for c in building)
+        assert probe.latest("envelope") is not None
+        assert probe.wait_for(lambda: (probe.flutter_diag() or (1,))[0] == 0, 3)
+        assert any(d[1] == 3 and "envelope not ready" in d[2] for d in probe.diags())
     finally:
         probe.feed(None)
         rc = stop_process(mon)
@@ -242,6 +254,7 @@ def test_unwritable_directory(setup):
     else:
         pytest.skip("root without mount namespaces: no unwritable directory to be had")
     probe.clear()
+    probe.forget("envelope")                      # latched by the last monitor
     mon = start_monitor(_params(s, **{"recording.enabled": True, "recording.directory": str(d)}),
                         s["env"], str(s["base"] / "monitor_readonly.log"), executable=exe)
     try:
@@ -273,6 +286,7 @@ def test_full_disk(setup):
     d = s["base"] / "smalldisk"
     d.mkdir()
     probe.clear()
+    probe.forget("envelope")                      # latched by the last monitor
     mon = start_monitor(_params(s, **{"recording.enabled": True, "recording.directory": str(d),
                                       "diagnostics_rate": 20.0}),
                         s["env"], str(s["base"] / "monitor_full.log"),
