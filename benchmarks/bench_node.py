@@ -96,6 +96,9 @@ class Bench:
         self.extra = {"log_period": 0.0}
         if args.thread_priority:
             self.extra["thread_priority"] = args.thread_priority
+        for kv in args.param:                     # -p NAME:=VALUE for the node
+            k, v = kv.split(":=", 1)
+            self.extra[k] = v
         if args.cache_dir:
             self.extra["envelope.cache_dir"] = args.cache_dir
         self.mon = None
@@ -363,6 +366,8 @@ def main(argv=None):
     ap.add_argument("--tmp", default=None)
     ap.add_argument("--thread-priority", type=int, default=0,
                     help="the node's thread_priority parameter (SCHED_FIFO; 0 = normal)")
+    ap.add_argument("-p", "--param", action="append", default=[],
+                    help="NAME:=VALUE, another node parameter (repeatable)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     r = Bench(a).run()

@@ -81,6 +81,7 @@ class ExactWorker:
         self._flutter_psi: Optional[float] = None
         self._flutter_t = -math.inf
         self._stop = False
+        self._idle = False          # the worker thread is waiting for a job in _next_job
         self.restarts = 0
         self.errors = 0
         self.last_error = ""
@@ -103,12 +104,15 @@ class ExactWorker:
     def request(self, psi: float, speed: float) -> None:
         with self._cv:
             self._want = (psi, speed)
-            self._cv.notify()
+            # wake the worker only when it waits for work: during its rate-limit pause a
+            # wake-up per input would cost the inputs a GIL hand-over each, for nothing
+            if self._idle:
+                self._cv.notify()
 
     def stop(self, timeout: float = 2.0) -> None:
         with self._cv:
             self._stop = True
-            self._cv.notify()
+            self._cv.notify_all()
         self._thread.join(timeout)
         self._kill()
 
@@ -149,27 +153,35 @@ class ExactWorker:
     def _next_job(self):
         """Block until there is something to do; returns a job tuple or None to stop."""
         with self._cv:
-            while True:
-                if self._stop:
-                    return None
-                env = self._env
-                if env is not None and self._want is not None:
-                    psi, U = self._want
-                    if self._done_state != (psi, U, env.key) and env.contains(psi, U):
-                        return ("state", env, psi, U)
-                    now = time.monotonic()
-                    if ((self._flutter_psi is None or abs(self._flutter_psi - psi) > 1e-3)
-                            and 0.0 <= psi <= env.psi[-1]):
-                        wait = self._flutter_t + self.flutter_period - now
-                        if wait <= 0:
-                            return ("flutter", env, psi)
-                        self._cv.wait(wait)
-                        continue
-                self._cv.wait(1.0)
+            try:
+                self._idle = True
+                return self._next_job_locked()
+            finally:
+                self._idle = False
+
+    def _next_job_locked(self):
+        """_next_job under self._cv."""
+        while True:
+            if self._stop:
+                return None
+            env = self._env
+            if env is not None and self._want is not None:
+                psi, U = self._want
+                if self._done_state != (psi, U, env.key) and env.contains(psi, U):
+                    return ("state", env, psi, U)
+                now = time.monotonic()
+                if ((self._flutter_psi is None or abs(self._flutter_psi - psi) > 1e-3)
+                        and 0.0 <= psi <= env.psi[-1]):
+                    wait = self._flutter_t + self.flutter_period - now
+                    if wait <= 0:
+                        return ("flutter", env, psi)
+                    self._cv.wait(wait)
+                    continue
+            self._cv.wait(1.0)
 
     def _run(self) -> None:
-        period = 1.0 / self.rate if self.rate > 0 else math.inf
         while True:
+            period = 1.0 / self.rate if self.rate > 0 else math.inf    # rate may change
             job = self._next_job()
             if job is None:
                 return
@@ -214,10 +226,14 @@ class ExactWorker:
                         self._flutter_psi, self._flutter_t = job[2], time.monotonic()
                 if self._on_error:
                     self._on_error(self.last_error)
-            # rate limit (state refinements); flutter jobs are limited in _next_job
+            # rate limit (state refinements); flutter jobs are limited in _next_job.
+            # Only stop() wakes this wait (requests do not notify now), and a spurious
+            # wake-up waits again: the limit holds (it used to end at every input)
             if job[0] == "state" and math.isfinite(period):
-                rest = period - (time.monotonic() - t0)
-                if rest > 0:
-                    with self._cv:
-                        if not self._stop:
-                            self._cv.wait(rest)
+                deadline = t0 + period
+                with self._cv:
+                    while not self._stop:
+                        rest = deadline - time.monotonic()
+                        if rest <= 0:
+                            break
+                        self._cv.wait(rest)

@@ -377,3 +377,25 @@ def test_exact_solver_not_converged_is_error(node, probe):
         assert probe.wait_for(lambda: probe.check()[0], 3, keep_publishing=(psi, U))
     finally:
         (ok, _), = probe.set_parameters({"exact_rate": 20.0})
+
+
+def test_exact_rate_is_a_limit(node, probe):
+    """exact_rate bounds the exact refinements even when every input is a new state
+    (a wake-up per input used to end the limit's pause: ~80 solves/s at exact_rate 20)."""
+    probe.feed(None)
+    (ok, _), = probe.set_parameters({"exact_rate": 5.0})
+    try:
+        time.sleep(0.3)
+        n0 = node.exact.computed
+        t0 = time.monotonic()
+        k = 0
+        while time.monotonic() - t0 < 2.0:
+            probe.publish(math.radians(30), 10.0 + 1e-3 * k)
+            k += 1
+            time.sleep(0.01)
+        n = node.exact.computed - n0
+        assert k > 150
+        assert 3 <= n <= 5.0 * 2.0 + 2, n
+    finally:
+        (ok, _), = probe.set_parameters({"exact_rate": 20.0})
+    settle(probe, math.radians(30), 10.0, seconds=0.3)
