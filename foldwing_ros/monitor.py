@@ -12,8 +12,8 @@ executor callback:
 * recording is a bounded queue drained by the recorder's own thread.
 
 Threads: the input subscriptions are on a companion node (``foldwing_monitor_io``)
-spun by its own single-threaded executor; this node's services, timer and
-parameter services by another (:class:`MonitorRunner`).  One lock guards the
+spun by a lean wait-set loop (:class:`InputLoop`); this node's services, timer and
+parameter services by a single-threaded executor (:class:`MonitorRunner`).  One lock guards the
 logic, and every input is recorded, evaluated and its outputs recorded under it,
 so a recorded session replays in order.  ``~/check`` answers from the same logic
 (microseconds under the lock), also while the envelope is being rebuilt.
@@ -247,7 +247,7 @@ class FlutterMonitor(Node):
 
         # callback groups (they matter when this node is spun by a MultiThreadedExecutor):
         # the timer; ~/check (reentrant, answers beside everything else); the control
-        # services.  The inputs have their own group on the io node (its own executor).
+        # services.  The inputs have their own group on the io node (its own loop).
         # The logic itself is guarded by self._lock.
         self._g_in = MutuallyExclusiveCallbackGroup()
         self._g_io = MutuallyExclusiveCallbackGroup()
@@ -272,8 +272,8 @@ class FlutterMonitor(Node):
         self._latched = {self.pub_warning, self.pub_p_warning, self.pub_envelope, self.pub_config}
 
         # The input subscriptions live on a companion node without parameter services
-        # ("foldwing_monitor_io", same namespace), spun by its own single-threaded
-        # executor: rclpy rebuilds the wait set of every entity of a node per message,
+        # ("foldwing_monitor_io", same namespace), spun by its own loop (InputLoop):
+        # rclpy rebuilds the wait set of every entity of a node per message,
         # and the ~15 service/timer entities of this node would cut the input rate it
         # can take by 4x (docs/ros.md).  Outputs are still published by this node.
         # no ~/get_type_description service either: the input loop spins subscriptions only
