@@ -12,8 +12,8 @@ executor callback:
 * recording is a bounded queue drained by the recorder's own thread.
 
 Threads: the input subscriptions are on a companion node (``foldwing_monitor_io``)
-spun by its own single-threaded executor; this node's services, timer and
-parameter services by another (:class:`MonitorRunner`).  One lock guards the
+spun by a lean wait-set loop (:class:`InputLoop`); this node's services, timer and
+parameter services by a single-threaded executor (:class:`MonitorRunner`).  One lock guards the
 logic, and every input is recorded, evaluated and its outputs recorded under it,
 so a recorded session replays in order.  ``~/check`` answers from the same logic
 (microseconds under the lock), also while the envelope is being rebuilt.
@@ -27,6 +27,7 @@ or ``python -m foldwing_ros.monitor``.
 from __future__ import annotations
 
 import collections
+import gc
 import json
 import math
 import os
@@ -38,6 +39,7 @@ from typing import Optional
 
 import numpy as np
 import rclpy
+import rclpy.exceptions
 import rclpy.parameter
 import rclpy.signals
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -114,8 +116,12 @@ PARAMETERS = {
                          "x0.1 for a positive min_damping_ratio)", _frange(0.0, 0.49), False),
     "stale_timeout": (0.5, "s without fold_angle or airspeed -> STALE", _frange(0.01, 3600.0),
                       False),
-    "publish_rate": (10.0, "Hz of diagnostics, flutter_warning, modes, predicted/*",
+    "publish_rate": (10.0, "Hz of flutter_warning, modes, predicted/*, and of the checks for a "
+                           "change of level (then diagnostics go out at once)",
                      _frange(0.1, 1000.0), False),
+    "diagnostics_rate": (2.0, "Hz of /diagnostics when nothing changes (a change of level or "
+                              "of recording status is published at the next publish_rate tick)",
+                         _frange(0.1, 1000.0), False),
     "exact_rate": (20.0, "Hz limit of exact refinements of the current state (0 = off)",
                    _frange(0.0, 1000.0), False),
     "log_period": (0.0, "s between one-line status logs (0 = only on level changes)",
@@ -125,6 +131,9 @@ PARAMETERS = {
     "recording.flush_period": (0.5, "s between chunk flushes (at most this much is lost on a "
                                     "crash)", _frange(0.05, 1.0), False),
     "fold_joint": ("fold", "name of the fold hinge in joint_states", None, False),
+    "thread_priority": (0, "SCHED_FIFO priority of the node's threads at start-up (0 = normal "
+                           "scheduling; needs CAP_SYS_NICE or an rtprio limit)", _irange(0, 99),
+                        True),
     "topics.fold_angle": ("fold_angle", "fold angle input (std_msgs/Float64, rad)", None, True),
     "topics.airspeed": ("airspeed", "airspeed input (std_msgs/Float64, m/s)", None, True),
     "topics.fold_angle_command": ("fold_angle_command",
@@ -132,6 +141,51 @@ PARAMETERS = {
     "topics.joint_states": ("joint_states", "optional sensor_msgs/JointState input ('' = off)",
                             None, True),
 }
+
+
+def allowed(name: str) -> str:
+    """What parameter ``name`` accepts, in words (for rejection reasons)."""
+    default, _, rng, ro = PARAMETERS[name]
+    if name == "aero_model":
+        text = "one of " + ", ".join(MODELS)
+    elif name == "wing":
+        text = "a preset name (duke, goland) or a .yaml/.yml/.json wing file"
+    elif isinstance(default, bool):
+        text = "true or false"
+    elif isinstance(default, (int, float)):
+        lo, hi = rng[0].from_value, rng[0].to_value
+        kind = "an integer" if isinstance(default, int) else "a floating-point number"
+        text = f"{kind} in [{lo:g}, {hi:g}]"
+    else:
+        text = "a string"
+    return text + (" (read-only: set it at start-up)" if ro else "")
+
+
+def check_parameter(name: str, value) -> Optional[str]:
+    """None if ``value`` is a valid value of parameter ``name`` on its own (type and
+    range), else the reason, naming the parameter and what it accepts.  The
+    descriptors use dynamic typing so that a wrong type reaches this check: rclpy's
+    own message for it does not name the parameter."""
+    if name not in PARAMETERS:
+        return None
+    default, _, rng, _ = PARAMETERS[name]
+    if type(value) is not type(default):
+        hint = (f" (write {value}.0)" if isinstance(default, float) and type(value) is int
+                else "")
+        return f"{name} = {value!r} has the wrong type{hint}: it must be {allowed(name)}"
+    if rng is not None:
+        lo, hi = rng[0].from_value, rng[0].to_value
+        if not (lo <= value <= hi):                     # also NaN
+            return f"{name} = {value!r} is out of range: it must be {allowed(name)}"
+    if isinstance(default, str) and name in ("fold_joint", "recording.directory") and \
+            not value.strip():
+        return f"{name} is empty: it must be a non-empty string"
+    return None
+
+
+#: the core's Grid names → the parameters they come from
+_GRID_NAMES = (("fold_step_deg", "envelope.fold_step_deg"), ("u_max", "envelope.u_max"),
+               ("du", "envelope.speed_step"))
 
 
 def _cdr(msg) -> bytes:
@@ -193,7 +247,7 @@ class FlutterMonitor(Node):
 
         # callback groups (they matter when this node is spun by a MultiThreadedExecutor):
         # the timer; ~/check (reentrant, answers beside everything else); the control
-        # services.  The inputs have their own group on the io node (its own executor).
+        # services.  The inputs have their own group on the io node (its own loop).
         # The logic itself is guarded by self._lock.
         self._g_in = MutuallyExclusiveCallbackGroup()
         self._g_io = MutuallyExclusiveCallbackGroup()
@@ -218,12 +272,15 @@ class FlutterMonitor(Node):
         self._latched = {self.pub_warning, self.pub_p_warning, self.pub_envelope, self.pub_config}
 
         # The input subscriptions live on a companion node without parameter services
-        # ("foldwing_monitor_io", same namespace), spun by its own single-threaded
-        # executor: rclpy rebuilds the wait set of every entity of a node per message,
+        # ("foldwing_monitor_io", same namespace), spun by its own loop (InputLoop):
+        # rclpy rebuilds the wait set of every entity of a node per message,
         # and the ~15 service/timer entities of this node would cut the input rate it
         # can take by 4x (docs/ros.md).  Outputs are still published by this node.
-        self.io = rclpy.create_node("foldwing_monitor_io", namespace=self.get_namespace(),
-                                    context=self.context, start_parameter_services=False)
+        # no ~/get_type_description service either: the input loop spins subscriptions only
+        self.io = rclpy.create_node(
+            "foldwing_monitor_io", namespace=self.get_namespace(), context=self.context,
+            start_parameter_services=False, parameter_overrides=[
+                rclpy.parameter.Parameter("start_type_description_service", value=False)])
         sub = self.io.create_subscription
         self.sub_fold = sub(Float64, p("topics.fold_angle"), self._on_fold,
                             qos_profile_sensor_data, callback_group=self._g_io)
@@ -241,6 +298,9 @@ class FlutterMonitor(Node):
                             callback_group=self._g_ctl)
         self.create_service(Trigger, "~/reload", self._srv_reload, callback_group=self._g_ctl)
 
+        self._next_diag = 0.0                 # monotonic s of the next periodic /diagnostics
+        self._diag_key: Optional[tuple] = None  # (level, recording status) last published
+        self._frozen = False                  # gc.freeze() done (after the first envelope)
         self._timer = self.create_timer(1.0 / p("publish_rate"), self._on_timer,
                                         callback_group=self._g_in)
         self.exact = ExactWorker(self._exact_state_cb, self._exact_flutter_cb,
@@ -267,8 +327,22 @@ class FlutterMonitor(Node):
             ptype = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
                      float: ParameterType.PARAMETER_DOUBLE,
                      str: ParameterType.PARAMETER_STRING}[type(default)]
-            self.declare_parameter(name, default, ParameterDescriptor(
-                name=name, type=ptype, description=desc, read_only=ro, **kw))
+            try:
+                self.declare_parameter(name, default, ParameterDescriptor(
+                    name=name, type=ptype, description=desc, read_only=ro,
+                    dynamic_typing=True, **kw))
+            except (rclpy.exceptions.ParameterException, TypeError) as exc:
+                over = getattr(self, "_parameter_overrides", {}).get(name)
+                got = f" = {over.value!r}" if over is not None else ""
+                raise ValueError(f"{name}{got} is invalid: it must be {allowed(name)}"
+                                 ) from exc
+        for name in PARAMETERS:                 # wrong types pass declare (dynamic typing)
+            why = check_parameter(name, self._p(name))
+            if why:
+                raise ValueError(why)
+        res = self._validate([self.get_parameter(n) for n in PARAMETERS])
+        if not res.successful:
+            raise ValueError(res.reason)
 
     def _p(self, name: str):
         return self.get_parameter(name).value
@@ -279,8 +353,13 @@ class FlutterMonitor(Node):
         return Settings(**{k: float(v) for k, v in vals.items()})
 
     def _validate(self, params) -> SetParametersResult:
-        """Cross-field checks (rclpy already enforced types and ranges); reject with a reason."""
+        """Types, ranges and cross-field checks; reject with a reason that names the
+        parameter and what it accepts (the old value is kept)."""
         new = {p.name: p.value for p in params}
+        for name, value in new.items():
+            why = check_parameter(name, value)
+            if why:
+                return SetParametersResult(successful=False, reason=why)
         try:
             if SETTINGS_PARAMS and any(n in new for n in SETTINGS_PARAMS):
                 self._settings({k: v for k, v in new.items() if k in SETTINGS_PARAMS}).validate()
@@ -293,9 +372,13 @@ class FlutterMonitor(Node):
                  "u_max": new.get("envelope.u_max", self._p("envelope.u_max")),
                  "du": new.get("envelope.speed_step", self._p("envelope.speed_step")),
                  "n_modes": new.get("n_modes", self._p("n_modes"))}
-            Grid(**g)
-            if "recording.directory" in new and not str(new["recording.directory"]).strip():
-                raise ValueError("recording.directory is empty")
+            try:
+                Grid(**g)
+            except ValueError as exc:
+                msg = str(exc)
+                for short, full in _GRID_NAMES:
+                    msg = msg.replace(f"{short} =", f"{full} =").replace(f"{short}]", f"{full}]")
+                raise ValueError(msg) from None
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -588,23 +671,59 @@ class FlutterMonitor(Node):
                 self._publish(self.pub_exact_flutter, T.exact_flutter_msg(res), t)
 
     # ------------------------------------------------------------------ timer
+    def _latency_values(self) -> dict:
+        """p50/p99/max (nearest rank) of the last 2000 input latencies, ms.  Computed
+        outside the lock (the inputs wait on it) with a partition, not a sort."""
+        lat = np.array(self._latency, dtype=np.int64)       # one C-level copy of the deque
+        if not len(lat):
+            return {}
+        k50, k99 = (len(lat) - 1) // 2, int(math.ceil(0.99 * len(lat))) - 1
+        part = np.partition(lat, (k50, k99))
+        return {"input_latency_ms.p50": f"{part[k50] * 1e-6:.3f}",
+                "input_latency_ms.p99": f"{part[k99] * 1e-6:.3f}",
+                "input_latency_ms.max": f"{lat.max() * 1e-6:.3f}",
+                "input_latency_samples": str(len(lat))}
+
+    def _recording_key(self) -> tuple:
+        rec = self.recorder
+        return (self.recording_error or (rec.error if rec is not None else "") or "",
+                rec.path if rec is not None and rec.active else "")
+
     @_guarded
     def _on_timer(self) -> None:
         if self._closing:
             return
+        # /diagnostics is the costly message (about 60 key-values); the inputs wait on the
+        # lock while it is built, so it goes out at diagnostics_rate, and at once on a
+        # change of level or recording status
+        now = time.monotonic()
+        periodic = now >= self._next_diag
+        lat = self._latency_values() if periodic else None
         with self._lock:
             self._take_envelope()
             t = self._now()
             self._take_exact(t)
             t = self._now()
             st = self.logic.evaluate(t)
-            counts = self.logic.counts()
             self._publish(self.pub_warning, Bool(data=st.warning), t)
             self._last_warning = st.warning
             self._publish(self.pub_modes, T.modes_msg(st), t)
             self._publish_prediction(st, t)
-            self._publish(self.pub_diag, self._diagnostics(st, counts, t), t)
+            key = (st.level,) + self._recording_key()
+            if periodic or key != self._diag_key:
+                if lat is None:
+                    lat = self._latency_values()
+                self._publish(self.pub_diag, self._diagnostics(st, self.logic.counts(), t, lat),
+                              t)
+                self._diag_key = (st.level,) + self._recording_key()
+                self._next_diag = now + 1.0 / float(self._p("diagnostics_rate"))
         self._note_level(st)
+        if not self._frozen and self.logic.envelope is not None:
+            # everything allocated so far (modules, the envelope, rclpy) lives as long as
+            # the node: out of the collector's scans, which then see only new objects
+            self._frozen = True
+            gc.collect()
+            gc.freeze()
         period = float(self._p("log_period"))
         if period > 0 and time.monotonic() - self._last_log >= period:
             self._last_log = time.monotonic()
@@ -677,19 +796,15 @@ class FlutterMonitor(Node):
     def _publish_envelope(self, env: Envelope) -> None:
         self._publish(self.pub_envelope, T.envelope_msg(env), self._now())
 
-    def _diagnostics(self, st: Status, counts: dict, t: int) -> DiagnosticArray:
+    def _diagnostics(self, st: Status, counts: dict, t: int,
+                     latency: Optional[dict] = None) -> DiagnosticArray:
         arr = DiagnosticArray()
         arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(t, 1_000_000_000)
         kv = T.status_values(st)
         kv.update({"wing": str(self._p("wing")), "aero_model": str(self._p("aero_model")),
                    "envelope_state": self.logic.envelope_state})
         kv.update({k: str(v) for k, v in counts.items()})
-        lat = list(self._latency)
-        if lat:
-            q = np.percentile(np.array(lat) * 1e-6, [50, 99, 100])
-            kv.update({"input_latency_ms.p50": f"{q[0]:.3f}", "input_latency_ms.p99": f"{q[1]:.3f}",
-                       "input_latency_ms.max": f"{q[2]:.3f}",
-                       "input_latency_samples": str(len(lat))})
+        kv.update(self._latency_values() if latency is None else latency)
         kv["internal_errors"] = str(self.internal_errors)
         if self.last_internal_error:
             kv["last_internal_error"] = self.last_internal_error
@@ -782,11 +897,68 @@ class FlutterMonitor(Node):
         self._stop_recording()
 
 
+class InputLoop:
+    """Spins the subscriptions of the input node with one wait set, reused, and takes
+    up to ``batch`` messages per subscription per wake-up, round robin.
+
+    rclpy's executors rebuild a wait set over every entity and wrap each message in
+    a Task for every message they take: that was about half of the node's cost per
+    input (py-spy, docs/performance.md).  The input node has subscriptions only (no
+    services, timers, or QoS events that can fire: its best-effort volatile readers
+    match any publisher), so nothing else needs spinning.  ``FOLDWING_INPUT_LOOP=
+    executor`` uses a SingleThreadedExecutor instead.
+    """
+
+    def __init__(self, node, batch: int = 5):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        self._rclpy = _rclpy
+        self.node = node
+        self.batch = batch
+        self._guard = _rclpy.GuardCondition(node.context.handle)
+
+    def wake(self) -> None:
+        self._guard.trigger_guard_condition()
+
+    def spin(self, stop_event: threading.Event) -> None:
+        import contextlib
+        subs = list(self.node.subscriptions)
+        ctx = self.node.context
+        with contextlib.ExitStack() as keep:       # the handles stay valid while we wait
+            handles = [s.handle for s in subs]
+            for h in handles:
+                keep.enter_context(h)
+            keep.enter_context(self._guard)
+            keep.enter_context(ctx.handle)
+            ws = self._rclpy.WaitSet(len(subs), 1, 0, 0, 0, 0, ctx.handle)
+            todo = list(zip(subs, handles))
+            while not stop_event.is_set() and ctx.ok():
+                ws.clear_entities()
+                for h in handles:
+                    ws.add_subscription(h)
+                ws.add_guard_condition(self._guard)
+                ws.wait(100_000_000)
+                ready = ws.get_ready_entities("subscription")
+                if not ready:
+                    continue
+                live = [(s, h) for s, h in todo if h.pointer in ready]
+                for _ in range(self.batch):
+                    if not live:
+                        break
+                    nxt = []
+                    for s, h in live:
+                        got = h.take_message(s.msg_type, s.raw)
+                        if got is not None:
+                            s.callback(*got)         # (msg, info); guarded callbacks
+                            nxt.append((s, h))
+                    live = nxt
+
+
 class MonitorRunner:
-    """Spins a :class:`FlutterMonitor`: its input node on one single-threaded executor
-    (thread ``foldwing-io``) and the node itself (services, timer, parameters) on
-    another (thread ``foldwing-ctl``), so ``~/check`` answers while inputs flood in.
-    ``FOLDWING_EXECUTOR=multi`` uses a 4-thread MultiThreadedExecutor for the latter."""
+    """Spins a :class:`FlutterMonitor`: its input node with an :class:`InputLoop`
+    (thread ``foldwing-io``) and the node itself (services, timer, parameters) on a
+    single-threaded executor (thread ``foldwing-ctl``), so ``~/check`` answers while
+    inputs flood in.  ``FOLDWING_EXECUTOR=multi`` uses a 4-thread MultiThreadedExecutor
+    for the latter; ``FOLDWING_INPUT_LOOP=executor`` an executor for the inputs."""
 
     def __init__(self, node: "FlutterMonitor"):
         self.node = node
@@ -794,11 +966,20 @@ class MonitorRunner:
         kind = os.environ.get("FOLDWING_EXECUTOR", "single")
         self.ctl = (MultiThreadedExecutor(num_threads=4, context=node.context) if kind == "multi"
                     else SingleThreadedExecutor(context=node.context))
-        self.inp = SingleThreadedExecutor(context=node.context)
         self.ctl.add_node(node)
-        self.inp.add_node(node.io)
-        self.threads = [threading.Thread(target=self._spin, args=(ex,), name=name, daemon=True)
-                        for ex, name in ((self.inp, "foldwing-io"), (self.ctl, "foldwing-ctl"))]
+        self.loop = None
+        if os.environ.get("FOLDWING_INPUT_LOOP", "loop") == "executor":
+            self.inp = SingleThreadedExecutor(context=node.context)
+            self.inp.add_node(node.io)
+            io_target = (self._spin, (self.inp,))
+        else:
+            self.inp = None
+            self.loop = InputLoop(node.io)
+            io_target = (self._spin_loop, ())
+        self.threads = [threading.Thread(target=io_target[0], args=io_target[1],
+                                         name="foldwing-io", daemon=True),
+                        threading.Thread(target=self._spin, args=(self.ctl,),
+                                         name="foldwing-ctl", daemon=True)]
 
     def _spin(self, ex) -> None:
         while not self.stop_event.is_set() and self.node.context.ok():
@@ -806,6 +987,14 @@ class MonitorRunner:
                 ex.spin_once(timeout_sec=0.1)
             except ExternalShutdownException:
                 return
+
+    def _spin_loop(self) -> None:
+        try:
+            self.loop.spin(self.stop_event)
+        except Exception as exc:                  # context shut down under us: stop quietly
+            if self.node.context.ok() and not self.stop_event.is_set():
+                self.node.get_logger().error(f"input loop stopped: {type(exc).__name__}: {exc}")
+                raise
 
     def start(self) -> "MonitorRunner":
         for t in self.threads:
@@ -818,15 +1007,39 @@ class MonitorRunner:
     def stop(self) -> list:
         """Stop spinning, close the node (finish the recording); returns the session files."""
         self.stop_event.set()
+        if self.loop is not None:
+            self.loop.wake()
         for t in self.threads:
             t.join(5.0)
         self.node.close()
         files = list(self.node.recorded_files)
         for ex in (self.inp, self.ctl):
-            ex.shutdown(timeout_sec=1.0)
+            if ex is not None:
+                ex.shutdown(timeout_sec=1.0)
         self.node.io.destroy_node()
         self.node.destroy_node()
         return files
+
+
+def prioritise(priority: int, logger) -> bool:
+    """Real-time (SCHED_FIFO) scheduling for every thread of this process as it is now:
+    the input loop, the control executor, the DDS threads, the exact worker's thread.
+
+    On a loaded machine the latency tail is the wait for a CPU, not the node's work
+    (docs/performance.md).  SCHED_RESET_ON_FORK: whatever these threads start later,
+    threads or processes (the solver children, the recorder), runs at normal priority,
+    so the CPU-heavy solvers never run real-time.  False (and a warning) if not permitted.
+    """
+    policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), policy, os.sched_param(int(priority)))
+    except (OSError, AttributeError) as exc:
+        logger.warning(f"thread_priority {priority} not applied ({exc}): running at normal "
+                       f"priority; it needs CAP_SYS_NICE or an rtprio limit")
+        return False
+    logger.info(f"threads at SCHED_FIFO priority {priority}")
+    return True
 
 
 def main(argv: Optional[list] = None) -> int:
@@ -850,7 +1063,14 @@ def main(argv: Optional[list] = None) -> int:
     files: list = []
     code = 0
     try:
-        runner = MonitorRunner(FlutterMonitor()).start()
+        try:
+            node = FlutterMonitor()
+        except ValueError as exc:               # a bad parameter: one line, no traceback
+            print(f"foldwing_monitor: invalid parameter: {exc}", file=sys.stderr, flush=True)
+            return 2
+        runner = MonitorRunner(node).start()
+        if node.get_parameter("thread_priority").value:
+            prioritise(node.get_parameter("thread_priority").value, node.get_logger())
         while not stop.wait(0.2):
             if not runner.alive():
                 code = 1
