@@ -103,7 +103,8 @@ PARAMETERS = {
     "envelope.u_max": (60.0, "envelope top airspeed, m/s (above it: outside the envelope)",
                        _frange(1.0, 1000.0), False),
     "envelope.speed_step": (0.5, "envelope airspeed grid step, m/s", _frange(0.05, 10.0), False),
-    "envelope.workers": (2, "processes used to build the envelope", _irange(1, 16), False),
+    "envelope.workers": (2, "processes used to build the envelope (a rebuild while one "
+                         "serves uses at most cpu_count - 1)", _irange(1, 16), False),
     "envelope.cache_dir": ("", "envelope cache directory ('' = $XDG_CACHE_HOME/foldwing/envelopes)",
                            None, False),
     "envelope.use_cache": (True, "load/save the envelope from/to the cache", None, False),
@@ -431,6 +432,9 @@ class FlutterMonitor(Node):
         gen = self._build_gen
         with self._lock:
             if self.logic.envelope is not None:
+                # a rebuild while an envelope serves: leave a core to the node, so
+                # inputs and ~/check keep their latency (a first build takes them all)
+                workers = max(1, min(workers, (os.cpu_count() or 2) - 1))
                 self.logic.envelope_stale = True
                 self.logic.envelope_state = "rebuilding"
             else:
