@@ -6,7 +6,8 @@ Prints three tables: (1) the targets — case, ours, baseline, ratio, accuracy;
 (2) ours against the paper's grid method at equal accuracy; (3) cost growth.
 Absolute seconds drift on a shared machine (the load average is printed);
 the ratios, measured in the same run, are what to quote.  Times are the best
-of ``REPEAT`` runs, each from a cold start (the still-air cache is cleared).
+of ``REPEAT`` runs (the locus target: the median of 9), each from a cold start
+(the still-air cache is cleared).
 
 Equal accuracy against the grid (table 2).  Both methods search the same box
 (the 3 lowest eigenvalues of the quasi-steady model, duke at ψ = 30°,
@@ -36,20 +37,21 @@ from foldwing_core.solve import _newton, _still_air, box_roots, grid_roots, sear
 REPEAT = 3
 
 
-def timed(fn, repeat=REPEAT):
-    """Best wall time of ``repeat`` cold runs, and the last result."""
-    best, out = math.inf, None
+def timed(fn, repeat=REPEAT, median=False):
+    """Best (or median) wall time of ``repeat`` cold runs, and the last result."""
+    times, out = [], None
     for _ in range(repeat):
         _still_air.cache_clear()
         t = time.perf_counter()
         out = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, out
+        times.append(time.perf_counter() - t)
+    return (float(np.median(times)) if median else min(times)), out
 
 
 def locus_case(wing):
     speeds = np.arange(0.0, 60.0 + 1e-9, 0.5)
-    t, lc = timed(lambda: loci(wing, "unsteady", speeds, 6))
+    # the median of 9: one run's time swings by ±30 % on this shared machine
+    t, lc = timed(lambda: loci(wing, "unsteady", speeds, 6), repeat=9, median=True)
     # accuracy 1: one more Newton step from every tracked η moves it by
     step = 0.0
     for i, U in enumerate(speeds):
@@ -63,7 +65,7 @@ def locus_case(wing):
         for e in lc.eta[i]:
             e = e if e.imag >= 0 else e.conjugate()
             err = max(err, np.abs(ref - e).min() / abs(e))
-    return (f"unsteady locus: {len(speeds)} speeds x 6 modes", t, None, 0.2,
+    return (f"unsteady locus: {len(speeds)} speeds x 6 modes (median)", t, None, 0.2,
             f"further Newton step <= {step:.0e}|eta|; vs global search {err:.0e}")
 
 
