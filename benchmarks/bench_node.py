@@ -38,7 +38,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
-from foldwing_ros.testing import (BURST_BASE, Probe, ros_environment, start_burst,  # noqa: E402
+from foldwing_ros.testing import (BURST_BASE, Probe, children, ros_environment, start_burst,  # noqa: E402
                                   start_monitor, stop_process)
 
 PSI = math.radians(30.0)
@@ -51,19 +51,6 @@ def rss_mb(pid: int) -> dict:
             for line in f:
                 if line.startswith(("VmRSS:", "VmHWM:")):
                     out[line.split(":")[0]] = int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return out
-
-
-def children(pid: int) -> list:
-    """Child processes of ``pid`` (of all its threads: the exact solver's child is
-    started from a worker thread)."""
-    out = []
-    try:
-        for tid in os.listdir(f"/proc/{pid}/task"):
-            with open(f"/proc/{pid}/task/{tid}/children") as f:
-                out += [int(x) for x in f.read().split()]
     except OSError:
         pass
     return out

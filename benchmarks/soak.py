@@ -41,7 +41,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
-from foldwing_ros.testing import _param_args, ros_environment  # noqa: E402
+from foldwing_ros.testing import _param_args, children, ros_environment  # noqa: E402
 
 
 def rss_kb(pid: int) -> int:
@@ -53,19 +53,6 @@ def rss_kb(pid: int) -> int:
     except OSError:
         pass
     return 0
-
-
-def children(pid: int) -> list:
-    """Child processes of ``pid`` (of all its threads: the exact solver's child is
-    started from a worker thread)."""
-    out = []
-    try:
-        for tid in os.listdir(f"/proc/{pid}/task"):
-            with open(f"/proc/{pid}/task/{tid}/children") as f:
-                out += [int(x) for x in f.read().split()]
-    except OSError:
-        pass
-    return out
 
 
 def profile(t: float) -> tuple:

@@ -67,6 +67,19 @@ def start_monitor(params: dict, env: dict, log_path: str, executable: Optional[l
                             preexec_fn=preexec_fn)
 
 
+def children(pid: int) -> list:
+    """Child processes of ``pid`` (of all its threads: the exact solver's child is
+    started from a worker thread)."""
+    out = []
+    try:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{tid}/children") as f:
+                out += [int(x) for x in f.read().split()]
+    except OSError:
+        pass
+    return out
+
+
 def stop_process(proc: subprocess.Popen, sig=None, timeout: float = 15.0) -> int:
     import signal
     if proc.poll() is None:

@@ -75,19 +75,24 @@ def _discriminant(wing, aero, eta, U):
     return 18 * b * c * d - 4 * b ** 3 * d + b * b * c * c - 4 * c ** 3 - 27 * d * d
 
 
-def test_confluent_spatial_roots_are_not_spurious_eigenvalues():
-    """Where two λ̂ coincide (the paper's 'defective' case) the columns of D
-    become dependent, so det D vanishes although η is no eigenvalue; F does not."""
-    wing, aero, U = presets.duke(0.5), "quasi_steady", 15.0
-    # a zero of the cubic's discriminant in η, by Newton
-    eta = 30.0 + 60.0j
+def _confluence(wing, aero, U, eta):
+    """A zero of the cubic's discriminant in η near ``eta``, by Newton, and the
+    smallest gap between its λ̂'s relative to the largest."""
     for _ in range(60):
         h = 1e-7 * abs(eta)
         d0, dp = _discriminant(wing, aero, np.array([eta, eta + h]), U)
         eta -= d0 / ((dp - d0) / h)
     lam_hat = spatial_roots(*gammas(wing, aero, np.array([eta]), U))[0][0]
     gaps = [abs(lam_hat[i] - lam_hat[j]) for i, j in ((0, 1), (0, 2), (1, 2))]
-    assert min(gaps) < 1e-6 * np.abs(lam_hat).max()                    # confluent
+    return eta, min(gaps) / np.abs(lam_hat).max()
+
+
+def test_confluent_spatial_roots_are_not_spurious_eigenvalues():
+    """Where two λ̂ coincide (the paper's 'defective' case) the columns of D
+    become dependent, so det D vanishes although η is no eigenvalue; F does not."""
+    wing, aero, U = presets.duke(0.5), "quasi_steady", 15.0
+    eta, gap = _confluence(wing, aero, U, 30.0 + 60.0j)
+    assert gap < 1e-6                                                   # confluent
     D, _ = boundary_matrix(wing, aero, np.array([eta]), U)
     s = np.linalg.svd(D[0], compute_uv=False)
     assert s[-1] / s[0] < 1e-5                                          # det D ≈ 0 ...
@@ -172,14 +177,8 @@ def test_f_is_right_next_to_a_genuine_confluence(aero, eta0):
     matrix's F.  (Found by review: an unguarded polish threw a double root
     O(1) away, past the gap test, and F was wrong in every digit.)"""
     wing, U = presets.duke(0.5), 15.0
-    eta = eta0
-    for _ in range(60):
-        h = 1e-7 * abs(eta)
-        d0, dp = _discriminant(wing, aero, np.array([eta, eta + h]), U)
-        eta -= d0 / ((dp - d0) / h)
-    lam_hat = spatial_roots(*gammas(wing, aero, np.array([eta]), U))[0][0]
-    gaps = [abs(lam_hat[i] - lam_hat[j]) for i, j in ((0, 1), (0, 2), (1, 2))]
-    assert min(gaps) < 1e-5 * np.abs(lam_hat).max()                    # confluent
+    eta, gap = _confluence(wing, aero, U, eta0)
+    assert gap < 1e-5 and abs(eta) > 1e3                                # confluent, not η = 0
     rng = np.random.default_rng(3)
     ring = eta * (1 + 10 ** rng.uniform(-17, -13, 200) * np.exp(2j * np.pi * rng.uniform(size=200)))
     assert _same_log(characteristic(wing, aero, ring, U), characteristic_tm(wing, aero, ring, U), 1e-6)
