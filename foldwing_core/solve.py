@@ -482,8 +482,8 @@ def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
                 method: str = "argument", full: bool = False):
     """The ``n`` eigenvalues η (rad/s) of lowest frequency at airspeed ``speed``.
 
-    Searches the box |Re η| ≤ 1.3 ω_n, 0 < Im η ≤ 1.3 ω_n (ω_n the n-th
-    still-air frequency), enlarging it until it holds n roots, plus the real
+    Searches the box |Re η| ≤ 1.3 ω_n, 1e-9·1.3 ω_n ≤ Im η ≤ 1.3 ω_n (ω_n the
+    n-th still-air frequency), enlarging it until it holds n roots, plus the real
     axis (divergent and overdamped roots; η > 0 only for the unsteady model,
     whose D(η̄) has its branch cut on η < 0).
 
@@ -520,7 +520,9 @@ def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
             found = list(grid_roots(wing, aero, U, box, 400, 400))
             res = BoxResult()
         else:
-            res = box_roots(wing, aero, U, box)
+            # down to 1e-9 of the box height: a complex root just above the real
+            # axis is neither in the default box nor on the axis the scan searches
+            res = box_roots(wing, aero, U, (box[0], box[1], 1e-9 * box[3], box[3]))
             found = [r.eta for r in res.roots]
         lo = -box[1] if aero != "unsteady" else 0.0
         found += [complex(x, 0.0) for x in real_axis_roots(wing, aero, U, lo, box[1])]

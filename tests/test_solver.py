@@ -137,3 +137,16 @@ def test_loci_report_the_upper_half_plane():
     lc = loci(WING, "quasi_steady", np.arange(0.0, 60.01, 2.0), n_modes=3)
     assert np.all(lc.eta.imag >= 0)
     assert residual(WING, "quasi_steady", 60.0, lc.eta[-1]).max() < 1e-9
+
+
+def test_a_root_just_above_the_real_axis_is_found():
+    """Quasi-steady, ψ = 0.5 rad, U∞ = 20.43 m/s: an overdamped pair about to
+    become two real roots sits at -32.04 ± 0.70i, below the old search box's
+    floor (1e-3 of its height, 1.69 rad/s) and off the real axis that the
+    sign scan searches.  The box now reaches down to 1e-9 of its height."""
+    w, U = presets.duke(0.5), 20.43
+    near = refine(w, "quasi_steady", U, -32.04 + 0.70j)
+    assert near.converged and 0.5 < near.eta.imag < 1.0
+    assert near.eta.imag < 1e-3 * search_box(w, "quasi_steady", 6)[3]
+    found = eigenvalues(w, "quasi_steady", U, 8)
+    assert np.abs(found - near.eta).min() < 1e-9 * abs(near.eta)
