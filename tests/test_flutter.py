@@ -151,3 +151,26 @@ def test_a_real_root_is_not_taken_for_a_coalescing_pair():
     late = [iv for iv in r.intervals if 38.5 < iv.onset < 40.0]
     assert late and all(iv.frequency_onset < 1e-6 for iv in late)
     assert r.speed == pytest.approx(31.6302, abs=1e-4)
+
+
+def _slow_or_failing(args):
+    """Stand-in for one fold angle: the first fails at once, the others are slow."""
+    import time as _t
+    from foldwing_core import SolverTimeout
+    if args[2] == 0.0:
+        raise SolverTimeout("flutter() exceeded its time budget of 1 s (time_budget = 1; ...)")
+    _t.sleep(3.0)
+
+
+def test_a_sweep_stops_at_its_first_error(monkeypatch):
+    """With a process pool, the first failing angle ends the sweep at once:
+    the angles not yet started are cancelled, not waited for (~9 s here)."""
+    import time
+    import foldwing_core.envelope as envelope
+    from foldwing_core import SolverTimeout
+    monkeypatch.setattr(envelope, "_one", _slow_or_failing)     # forked workers inherit it
+    t0 = time.monotonic()
+    with pytest.raises(SolverTimeout):
+        flutter_boundary(presets.duke(), "unsteady", [0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.2],
+                         processes=2)
+    assert time.monotonic() - t0 < 2.5
