@@ -99,7 +99,9 @@ class Bench:
         env = dict(self.env)
         if self.args.monitor_path:               # another foldwing_ros, for a comparison
             env["PYTHONPATH"] = self.args.monitor_path
-        return subprocess.Popen(full, env=env, stdout=log, stderr=subprocess.STDOUT)
+        # cwd outside the tree: with ``-m``, the working directory comes first on sys.path and
+        # would shadow --monitor-path
+        return subprocess.Popen(full, env=env, cwd=self.tmp, stdout=log, stderr=subprocess.STDOUT)
 
     # ---- 1. start-up
     def ready_after(self, tag: str, t_wall0: float) -> float:

@@ -381,10 +381,22 @@ def _flutter_mode(r) -> int:
     return int(iv.mode) if iv else -1
 
 
-def _init_worker():                                   # pragma: no cover - in the child
-    """Build workers run at lower CPU priority (nice +10): a monitor building its
-    envelope on a small machine keeps answering its inputs and ~/check first."""
+def background(idle: bool) -> None:                    # pragma: no cover - in the child
+    """Lower this (child) process's CPU priority: the node's inputs and ~/check first.
+
+    ``idle``: SCHED_IDLE where Linux has it.  A node thread that wakes then preempts
+    this process at once; at nice +10 it can still wait out the rest of its time slice
+    (1.4 ms here, docs/performance.md).  The price is that under other full load an
+    idle process gets almost no CPU, so it is used only where an envelope already
+    serves (the exact refinements, a rebuild); a first build runs at nice +10.
+    """
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    if idle and hasattr(os, "SCHED_IDLE"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            return
+        except OSError:
+            pass
     try:
         os.nice(10)
     except OSError:
@@ -395,13 +407,14 @@ class EnvelopeBuild:
     """An envelope being built in ``workers`` spawned processes.
 
     ``progress`` is (done, total); :meth:`result` blocks until finished and
-    returns the :class:`Envelope` or raises; :meth:`cancel` abandons it.
+    returns the :class:`Envelope` or raises; :meth:`cancel` abandons it.  ``idle``:
+    the workers run at SCHED_IDLE (:func:`background`).
     Spawned (not forked) processes, so it is safe to start from a process that
     runs DDS threads.
     """
 
     def __init__(self, wing: Wing, aero: str, grid: Grid, workers: int = 2,
-                 on_progress: Optional[Callable[[int, int], None]] = None):
+                 on_progress: Optional[Callable[[int, int], None]] = None, idle: bool = False):
         import multiprocessing as mp
         if aero not in MODELS:
             raise ValueError(f"aero_model = {aero!r} is unknown; allowed: {list(MODELS)}")
@@ -416,7 +429,7 @@ class EnvelopeBuild:
         jobs = [(self.doc["wing"], aero, float(p), grid.u_max, grid.du, grid.n_modes)
                 for p in self._psi]
         self._pool = ProcessPoolExecutor(max(1, int(workers)), mp_context=mp.get_context("spawn"),
-                                         initializer=_init_worker)
+                                         initializer=background, initargs=(idle,))
         self._futures = [self._pool.submit(_column, j) for j in jobs]
         for f in self._futures:
             f.add_done_callback(self._tick)

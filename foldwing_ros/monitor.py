@@ -14,8 +14,9 @@ executor callback:
 Threads: the input subscriptions are on a companion node (``foldwing_monitor_io``)
 spun by a lean wait-set loop (:class:`InputLoop`); this node's services, timer and
 parameter services by a single-threaded executor (:class:`MonitorRunner`).  One lock guards the
-logic, and every input is recorded, evaluated and its outputs recorded under it,
-so a recorded session replays in order.  ``~/check`` answers from the same logic
+logic: every input is recorded and applied under it, and the margins of the inputs
+the loop took in one round (at most one per topic) are evaluated and recorded once,
+after them, so a recorded session replays in order.  ``~/check`` answers from the same logic
 (microseconds under the lock), also while the envelope is being rebuilt.
 Callback groups (mutually exclusive for the timer and the control services,
 reentrant for ``~/check``) take effect when the node is spun by a
@@ -229,11 +230,15 @@ class FlutterMonitor(Node):
         self._t_lock = threading.Lock()
         self._last_level: Optional[int] = None
         self._last_warning: Optional[bool] = None
+        self._warning_lock = threading.Lock()
+        self._warning_t = 0                   # stamp of the last ~/flutter_warning published
         self._last_pwarning: Optional[bool] = None
         self._last_log = 0.0
         self._closing = False
         self._seq: dict[str, int] = {}
         self._latency: collections.deque = collections.deque(maxlen=2000)   # ns
+        self._pending: list = []             # message infos of inputs applied, not yet published
+        self.defer_outputs = False           # set by MonitorRunner when its InputLoop flushes
         self.dropped: dict[str, int] = {}
         self.recorder: Optional[Recorder] = None
         self.recording_error = ""
@@ -432,12 +437,15 @@ class FlutterMonitor(Node):
         gen = self._build_gen
         with self._lock:
             if self.logic.envelope is not None:
-                # a rebuild while an envelope serves: leave a core to the node, so
-                # inputs and ~/check keep their latency (a first build takes them all)
+                # a rebuild while an envelope serves: leave a core to the node, and
+                # yield to it at once (SCHED_IDLE), so inputs and ~/check keep their
+                # latency (a first build takes all cores at nice +10)
                 workers = max(1, min(workers, (os.cpu_count() or 2) - 1))
+                idle = True
                 self.logic.envelope_stale = True
                 self.logic.envelope_state = "rebuilding"
             else:
+                idle = False
                 self.logic.envelope_state = "building"
             self._publish_config()
 
@@ -452,7 +460,7 @@ class FlutterMonitor(Node):
                     self.get_logger().info(
                         f"building envelope {key[:12]} ({reason}): {len(grid.psi)} fold angles x "
                         f"{len(grid.speeds)} speeds x {grid.n_modes} modes on {workers} processes")
-                    build = EnvelopeBuild(wing, aero, grid, workers)
+                    build = EnvelopeBuild(wing, aero, grid, workers, idle=idle)
                     if gen != self._build_gen:
                         build.cancel()
                         return
@@ -517,11 +525,30 @@ class FlutterMonitor(Node):
         if rec is not None and rec.active:
             rec.write(topic, type_name, _cdr(msg), t)
 
-    def _publish(self, pub, msg, t: int) -> None:
-        pub.publish(msg)
+    def _publish(self, pub, msg, t: int, later: Optional[list] = None) -> None:
+        """Record ``msg`` at ``t`` (in order, under the lock) and send it: now, or once
+        the lock is released, from the list ``later``."""
+        if later is None:
+            self._send(pub, msg, t)
+        else:
+            later.append((pub, msg, t))
         rec = self.recorder
         if rec is not None and rec.active:
             rec.write(pub.topic_name, T.TYPE_OF[type(msg)], _cdr(msg), t)
+
+    def _send(self, pub, msg, t: int) -> bool:
+        """Publish ``msg``, stamped ``t``; ``~/flutter_warning`` only if no newer one
+        went out (the input thread sends it under the lock, the timer after it).
+        True if published."""
+        if pub is not self.pub_warning:
+            pub.publish(msg)
+            return True
+        with self._warning_lock:
+            if t <= self._warning_t:
+                return False
+            pub.publish(msg)
+            self._warning_t = t
+            return True
 
     def _metadata(self) -> dict:
         p = self._p
@@ -597,16 +624,38 @@ class FlutterMonitor(Node):
                 self.dropped[topic] = self.dropped.get(topic, 0) + gap
         self._seq[topic] = n
 
-    def _after_state_input(self, t: int, info=None) -> None:
+    def _state_input(self, t: int, info) -> None:
+        """An input that changed the state has been applied: publish now, or, when the
+        input loop defers (:attr:`defer_outputs`), once after every input it took in
+        this round (:meth:`flush_inputs`)."""
+        self._pending.append(info)
+        if not self.defer_outputs:
+            self._flush_locked()
+
+    @_guarded
+    def flush_inputs(self) -> None:
+        """Evaluate and publish once for the inputs applied since the last flush.
+
+        A fold angle and an airspeed sent together arrive together; evaluating and
+        publishing after each would make the second wait for the first one's three
+        publishes (0.3–0.5 ms, docs/performance.md), for a state nobody asked about."""
+        with self._lock:
+            if self._pending:
+                self._flush_locked()
+
+    def _flush_locked(self) -> None:
+        t = self._now()
         st = self.logic.evaluate(t)
         self._publish(self.pub_damping, Float64(data=float(st.damping_margin)), t)
         self._publish(self.pub_flutter, Float64(data=float(st.flutter_speed)), t)
         self._publish(self.pub_margin, Float64(data=float(st.speed_margin)), t)
-        if info is not None:                      # input written by DDS → margins published
+        now = time.time_ns()                      # inputs written by DDS → margins published
+        for info in self._pending:
             try:
-                self._latency.append(time.time_ns() - int(info["source_timestamp"]))
+                self._latency.append(now - int(info["source_timestamp"]))
             except (KeyError, TypeError, ValueError):
                 pass
+        self._pending.clear()
         if st.warning != self._last_warning:
             self._publish(self.pub_warning, Bool(data=st.warning), t)
             self._last_warning = st.warning
@@ -621,7 +670,7 @@ class FlutterMonitor(Node):
             self._count_drops("fold_angle", info)
             self._record(self.sub_fold.topic_name, "std_msgs/msg/Float64", msg, t)
             self.logic.on_fold_angle(msg.data, t)
-            self._after_state_input(t, info)
+            self._state_input(t, info)
 
     @_guarded
     def _on_airspeed(self, msg: Float64, info) -> None:
@@ -630,7 +679,7 @@ class FlutterMonitor(Node):
             self._count_drops("airspeed", info)
             self._record(self.sub_air.topic_name, "std_msgs/msg/Float64", msg, t)
             self.logic.on_airspeed(msg.data, t)
-            self._after_state_input(t, info)
+            self._state_input(t, info)
 
     @_guarded
     def _on_joints(self, msg: JointState, info) -> None:
@@ -639,7 +688,7 @@ class FlutterMonitor(Node):
             self._count_drops("joint_states", info)
             self._record(self.sub_joints.topic_name, "sensor_msgs/msg/JointState", msg, t)
             self.logic.on_joint_state(msg.name, msg.position, t)
-            self._after_state_input(t, info)
+            self._state_input(t, info)
 
     @_guarded
     def _on_command(self, msg: Float64, info) -> None:
@@ -660,7 +709,7 @@ class FlutterMonitor(Node):
         with self._mail_lock:
             self._mail_exact.append(("flutter", res, key))
 
-    def _take_exact(self, t: int) -> None:
+    def _take_exact(self, t: int, later: Optional[list] = None) -> None:
         with self._mail_lock:
             mail, self._mail_exact = self._mail_exact, []
         env = self.logic.envelope
@@ -669,10 +718,10 @@ class FlutterMonitor(Node):
                 continue
             if kind == "state":
                 self.logic.on_exact(res, t)
-                self._publish(self.pub_exact_state, T.exact_state_msg(res), t)
+                self._publish(self.pub_exact_state, T.exact_state_msg(res), t, later)
             else:
                 self.logic.on_exact_flutter(res, t)
-                self._publish(self.pub_exact_flutter, T.exact_flutter_msg(res), t)
+                self._publish(self.pub_exact_flutter, T.exact_flutter_msg(res), t, later)
 
     # ------------------------------------------------------------------ timer
     def _latency_values(self) -> dict:
@@ -697,30 +746,37 @@ class FlutterMonitor(Node):
     def _on_timer(self) -> None:
         if self._closing:
             return
-        # /diagnostics is the costly message (about 60 key-values); the inputs wait on the
-        # lock while it is built, so it goes out at diagnostics_rate, and at once on a
-        # change of level or recording status
+        # The inputs wait on the lock, and each publish to a matched reader takes about
+        # 0.1 ms here (docs/performance.md).  Under the lock: the logic and the recording
+        # (in order).  The DDS publishes after it: ~/modes, ~/exact/*, ~/flutter_warning
+        # (unless the input thread has published a newer one), and /diagnostics (the
+        # costly one, about 60 key-values, at diagnostics_rate or at once on a change
+        # of level or recording status).  ~/predicted/* stays under the lock: the
+        # input thread publishes it too, on each command.
         now = time.monotonic()
         periodic = now >= self._next_diag
         lat = self._latency_values() if periodic else None
+        later: list = []
         with self._lock:
             self._take_envelope()
             t = self._now()
-            self._take_exact(t)
+            self._take_exact(t, later)
             t = self._now()
             st = self.logic.evaluate(t)
-            self._publish(self.pub_warning, Bool(data=st.warning), t)
+            self._publish(self.pub_warning, Bool(data=st.warning), t, later)
             self._last_warning = st.warning
-            self._publish(self.pub_modes, T.modes_msg(st), t)
+            self._publish(self.pub_modes, T.modes_msg(st), t, later)
             self._publish_prediction(st, t)
             key = (st.level,) + self._recording_key()
             if periodic or key != self._diag_key:
                 if lat is None:
                     lat = self._latency_values()
                 self._publish(self.pub_diag, self._diagnostics(st, self.logic.counts(), t, lat),
-                              t)
+                              t, later)
                 self._diag_key = (st.level,) + self._recording_key()
                 self._next_diag = now + 1.0 / float(self._p("diagnostics_rate"))
+        for item in later:
+            self._send(*item)
         self._note_level(st)
         if not self._frozen and self.logic.envelope is not None:
             # everything allocated so far (modules, the envelope, rclpy) lives as long as
@@ -911,13 +967,17 @@ class InputLoop:
     services, timers, or QoS events that can fire: its best-effort volatile readers
     match any publisher), so nothing else needs spinning.  ``FOLDWING_INPUT_LOOP=
     executor`` uses a SingleThreadedExecutor instead.
+
+    ``after_round`` is called after each round that took a message (at most one per
+    subscription): the monitor publishes there, once for all of them.
     """
 
-    def __init__(self, node, batch: int = 5):
+    def __init__(self, node, batch: int = 5, after_round=None):
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         self._rclpy = _rclpy
         self.node = node
         self.batch = batch
+        self.after_round = after_round or (lambda: None)
         self._guard = _rclpy.GuardCondition(node.context.handle)
 
     def wake(self) -> None:
@@ -944,17 +1004,19 @@ class InputLoop:
                 ready = ws.get_ready_entities("subscription")
                 if not ready:
                     continue
-                live = [(s, h) for s, h in todo if h.pointer in ready]
+                # every round tries every subscription, not only those ready at the
+                # wake-up: an airspeed sent just after its fold angle is usually in by
+                # the time the fold angle is taken, and the two are published once
                 for _ in range(self.batch):
-                    if not live:
-                        break
-                    nxt = []
-                    for s, h in live:
+                    took = False
+                    for s, h in todo:
                         got = h.take_message(s.msg_type, s.raw)
                         if got is not None:
                             s.callback(*got)         # (msg, info); guarded callbacks
-                            nxt.append((s, h))
-                    live = nxt
+                            took = True
+                    if not took:
+                        break
+                    self.after_round()
 
 
 class MonitorRunner:
@@ -978,7 +1040,8 @@ class MonitorRunner:
             io_target = (self._spin, (self.inp,))
         else:
             self.inp = None
-            self.loop = InputLoop(node.io)
+            self.loop = InputLoop(node.io, after_round=node.flush_inputs)
+            node.defer_outputs = True
             io_target = (self._spin_loop, ())
         self.threads = [threading.Thread(target=io_target[0], args=io_target[1],
                                          name="foldwing-io", daemon=True),
@@ -1052,7 +1115,7 @@ def main(argv: Optional[list] = None) -> int:
     SIGINT and SIGTERM shut down cleanly: workers stop, the session file is
     finished, and its path is printed (``session: PATH``)."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    sys.setswitchinterval(0.001)               # short GIL hand-over between our threads
+    sys.setswitchinterval(2e-4)                # an input waits at most this for the GIL
     if hasattr(signal, "SIGXFSZ"):             # file-size limit: EFBIG instead of death
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     args = sys.argv if argv is None else argv

@@ -26,17 +26,13 @@ import time
 import traceback
 from typing import Callable, Optional
 
-from .envelope import Envelope, ExactFlutter, ExactState, exact_flutter, exact_state
+from .envelope import Envelope, ExactFlutter, ExactState, background, exact_flutter, exact_state
 
 __all__ = ["ExactWorker"]
 
 
 def _serve(conn) -> None:                                 # pragma: no cover - child process
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    try:
-        os.nice(5)                  # below the node itself: inputs and ~/check come first
-    except OSError:
-        pass
+    background(idle=True)           # refinements: the node's inputs and ~/check come first
     env: Optional[Envelope] = None
     while True:
         try:

@@ -72,6 +72,34 @@ def test_cache_key_and_roundtrip(env, tmp_path):
     assert E.load_cached(str(tmp_path), key) is None
 
 
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="needs Linux SCHED_IDLE")
+@pytest.mark.parametrize("idle", [True, False])
+def test_build_workers_priority(idle):
+    """A rebuild beside a serving envelope runs its workers at SCHED_IDLE (a waking
+    node thread preempts them at once); a first build at nice +10."""
+    import time
+    build = E.EnvelopeBuild(presets.duke(), "unsteady", E.Grid(45.0, 20.0, 1.0, 2), workers=1,
+                            idle=idle)
+    try:
+        t_end = time.monotonic() + 60
+        seen = None
+        while time.monotonic() < t_end:
+            pids = list(build._pool._processes or {})
+            try:
+                seen = [(os.sched_getscheduler(p), os.getpriority(os.PRIO_PROCESS, p))
+                        for p in pids]
+            except OSError:                               # finished and gone
+                break
+            if seen and all(x != (os.SCHED_OTHER, 0) for x in seen):
+                break
+            time.sleep(0.02)
+        assert seen, "no worker process seen"
+        want = (os.SCHED_IDLE, 0) if idle else (os.SCHED_OTHER, 10)
+        assert all(x == want for x in seen), seen
+    finally:
+        build.cancel()
+
+
 def test_load_wing(tmp_path):
     assert E.load_wing("duke") == presets.duke()
     from foldwing_core import wingfile

@@ -399,3 +399,63 @@ def test_exact_rate_is_a_limit(node, probe):
     finally:
         (ok, _), = probe.set_parameters({"exact_rate": 20.0})
     settle(probe, math.radians(30), 10.0, seconds=0.3)
+
+
+def _no_seq(t_ns=None):
+    """A message info without a sequence number: not counted against any publisher."""
+    return {"source_timestamp": time.time_ns() if t_ns is None else t_ns}
+
+
+def test_inputs_taken_together_publish_once(node, probe):
+    """The input loop publishes once after every input it took in a round: a fold angle
+    and an airspeed that arrive together give one set of margins, for both of them."""
+    from std_msgs.msg import Float64
+    probe.feed(None)
+    time.sleep(0.3)
+    sent = []
+    send = node._send
+
+    def spy(pub, msg, t):
+        if pub in (node.pub_damping, node.pub_flutter, node.pub_margin):
+            sent.append((pub, msg.data))
+        return send(pub, msg, t)
+    node._send = spy
+    try:
+        with node._lock:                  # the input thread's own flush cannot interleave
+            n_lat = len(node._latency)
+            node._on_fold(Float64(data=math.radians(40.0)), _no_seq())
+            node._on_airspeed(Float64(data=14.0), _no_seq())
+            assert sent == []             # deferred: nothing out before the flush
+            node.flush_inputs()
+            st = node.logic.evaluate(node._now(), commit=False)
+            node.flush_inputs()           # nothing pending: nothing more
+        assert [p for p, _ in sent] == [node.pub_damping, node.pub_flutter, node.pub_margin]
+        assert st.fold_angle == math.radians(40.0) and st.airspeed == 14.0
+        assert dict((p, v) for p, v in sent)[node.pub_margin] == pytest.approx(
+            st.speed_margin, rel=1e-12)
+        assert len(node._latency) == min(n_lat + 2, node._latency.maxlen)
+    finally:
+        del node._send
+    settle(probe, math.radians(30), 10.0, seconds=0.3)
+
+
+def test_late_warning_never_overtakes_a_newer_one(node):
+    """The timer publishes ~/flutter_warning after releasing the lock: one evaluated
+    before a newer input's warning must not go out after it."""
+    from std_msgs.msg import Bool
+    with node._lock:
+        t = node._now()
+        now = bool(node._last_warning)
+        assert node._send(node.pub_warning, Bool(data=now), t)
+        assert not node._send(node.pub_warning, Bool(data=not now), t - 1)
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="needs Linux SCHED_IDLE")
+def test_exact_child_runs_at_idle_priority(node, probe):
+    """The exact refinements yield to the node's threads at once (docs/performance.md)."""
+    settle(probe, math.radians(30), 10.0, seconds=0.3)
+
+    def idle():
+        proc = node.exact._proc
+        return proc is not None and os.sched_getscheduler(proc.pid) == os.SCHED_IDLE
+    assert probe.wait_for(idle, 20, keep_publishing=(math.radians(30), 10.0))
