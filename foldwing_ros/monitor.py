@@ -306,7 +306,6 @@ class FlutterMonitor(Node):
 
         self._next_diag = 0.0                 # monotonic s of the next periodic /diagnostics
         self._diag_key: Optional[tuple] = None  # (level, recording status) last published
-        self._frozen = False                  # gc.freeze() done (after the first envelope)
         self._timer = self.create_timer(1.0 / p("publish_rate"), self._on_timer,
                                         callback_group=self._g_in)
         self.exact = ExactWorker(self._exact_state_cb, self._exact_flutter_cb,
@@ -778,12 +777,6 @@ class FlutterMonitor(Node):
         for item in later:
             self._send(*item)
         self._note_level(st)
-        if not self._frozen and self.logic.envelope is not None:
-            # everything allocated so far (modules, the envelope, rclpy) lives as long as
-            # the node: out of the collector's scans, which then see only new objects
-            self._frozen = True
-            gc.collect()
-            gc.freeze()
         period = float(self._p("log_period"))
         if period > 0 and time.monotonic() - self._last_log >= period:
             self._last_log = time.monotonic()
@@ -1135,6 +1128,11 @@ def main(argv: Optional[list] = None) -> int:
         except ValueError as exc:               # a bad parameter: one line, no traceback
             print(f"foldwing_monitor: invalid parameter: {exc}", file=sys.stderr, flush=True)
             return 2
+        # everything allocated so far (modules, rclpy, the node) lives as long as the
+        # node: out of the collector's scans, which then see only new objects.  Here,
+        # before any input: the collection takes 40-100 ms, under the GIL
+        gc.collect()
+        gc.freeze()
         runner = MonitorRunner(node).start()
         if node.get_parameter("thread_priority").value:
             prioritise(node.get_parameter("thread_priority").value, node.get_logger())
