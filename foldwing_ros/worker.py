@@ -14,7 +14,9 @@ Per cycle the child computes, at most ``rate`` times a second:
   every ``flutter_period`` seconds, the exact flutter/divergence speed at ψ
   (:func:`foldwing_ros.envelope.exact_flutter`, ~0.5 s).
 
-A child that dies is restarted (counted in :attr:`ExactWorker.restarts`).
+The child runs at SCHED_IDLE (:func:`foldwing_ros.envelope.background`), so a node
+thread that wakes preempts it at once.  A child that dies is restarted (counted in
+:attr:`ExactWorker.restarts`).
 """
 from __future__ import annotations
 
