@@ -23,7 +23,7 @@ from .envelope import NEUTRAL, Envelope, ExactFlutter, ExactState
 
 __all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "Settings", "InputState",
            "Prediction", "Status", "MonitorLogic", "classify_fold_angle", "classify_airspeed",
-           "INVALID_KINDS", "snapshot", "restore"]
+           "INVALID_KINDS", "SequenceGaps", "snapshot", "restore"]
 
 # diagnostic_msgs/DiagnosticStatus levels (bytes 0, 1, 2, 3)
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -114,6 +114,38 @@ class InputState:
     @property
     def invalid_total(self) -> int:
         return sum(self.invalid.values())
+
+
+class SequenceGaps:
+    """Messages lost before the node took them, on one topic, counted from the DDS
+    publication sequence numbers (each publisher numbers its messages 1, 2, 3 ...).
+
+    rclpy's message info carries no publisher id.  With several publishers on a topic,
+    a number continues the stream whose last number is the closest below it; a number
+    below every stream's last (or more than ``MAX_GAP`` above) starts a new stream: a
+    new or restarted publisher, whose messages before the first one taken are not
+    counted.  Keeping one number per topic instead counted a new publisher's first
+    messages against an old one's: 49999 "drops" for a publisher at message 50000 and
+    a new one at 1.
+    """
+    MAX_STREAMS = 8                 # publishers remembered per topic (least recent goes)
+    MAX_GAP = 1_000_000
+
+    def __init__(self):
+        self._last: list[int] = []  # last number of each stream, least recently used first
+        self.dropped = 0
+
+    def add(self, n: int) -> int:
+        """Account for message number ``n``; returns how many it shows were lost."""
+        best = -1
+        for k, last in enumerate(self._last):
+            if last < n <= last + self.MAX_GAP and (best < 0 or last > self._last[best]):
+                best = k
+        gap = 0 if best < 0 else n - self._last.pop(best) - 1
+        self._last.append(n)
+        del self._last[:-self.MAX_STREAMS]
+        self.dropped += gap
+        return gap
 
 
 @dataclass

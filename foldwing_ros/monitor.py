@@ -64,7 +64,7 @@ from . import topics as T
 from .envelope import (Envelope, EnvelopeBuild, ExactFlutter, ExactState, Grid,
                        default_cache_dir, envelope_key, load_cached, load_wing, save_cached,
                        wing_key)
-from .logic import ERROR, OK, WARN, MonitorLogic, Settings, Status, snapshot
+from .logic import ERROR, OK, WARN, MonitorLogic, SequenceGaps, Settings, Status, snapshot
 from .msgdefs import cdr_size
 from .recorder import Recorder, qos_yaml, session_filename
 from .worker import ExactWorker
@@ -235,7 +235,7 @@ class FlutterMonitor(Node):
         self._last_pwarning: Optional[bool] = None
         self._last_log = 0.0
         self._closing = False
-        self._seq: dict[str, int] = {}
+        self._gaps: dict[str, SequenceGaps] = {}      # per input topic
         self._latency: collections.deque = collections.deque(maxlen=2000)   # ns
         self._pending: list = []             # message infos of inputs applied, not yet published
         self.defer_outputs = False           # set by MonitorRunner when its InputLoop flushes
@@ -616,12 +616,9 @@ class FlutterMonitor(Node):
             n = int(info["publication_sequence_number"])
         except (KeyError, TypeError, ValueError):
             return
-        last = self._seq.get(topic)
-        if last is not None and last < n <= last + 1_000_000:
-            gap = n - last - 1
-            if gap:
-                self.dropped[topic] = self.dropped.get(topic, 0) + gap
-        self._seq[topic] = n
+        gap = self._gaps.setdefault(topic, SequenceGaps()).add(n)
+        if gap:
+            self.dropped[topic] = self.dropped.get(topic, 0) + gap
 
     def _state_input(self, t: int, info) -> None:
         """An input that changed the state has been applied: publish now, or, when the

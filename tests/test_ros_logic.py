@@ -12,8 +12,9 @@ pytest.importorskip("mcap")
 
 from foldwing_core import eigenvalues, flutter, loci, presets  # noqa: E402
 from foldwing_ros import envelope as E  # noqa: E402
-from foldwing_ros.logic import (ERROR, OK, STALE, WARN, MonitorLogic, Settings,  # noqa: E402
-                                classify_airspeed, classify_fold_angle, restore, snapshot)
+from foldwing_ros.logic import (ERROR, OK, STALE, WARN, MonitorLogic, SequenceGaps,  # noqa: E402
+                                Settings, classify_airspeed, classify_fold_angle, restore,
+                                snapshot)
 
 GRID = E.Grid(15.0, 50.0, 0.5, 4)
 S = 1_000_000_000
@@ -98,6 +99,35 @@ def test_build_workers_priority(idle):
         assert all(x == want for x in seen), seen
     finally:
         build.cancel()
+
+
+def test_sequence_gaps_one_publisher():
+    g = SequenceGaps()
+    assert [g.add(n) for n in (7, 8, 9, 12, 13, 20)] == [0, 0, 0, 2, 0, 6]
+    assert g.dropped == 8
+
+
+def test_sequence_gaps_several_publishers():
+    """A publisher at message 50000 and a new one from 1, interleaved: nothing lost
+    unless a number is skipped in its own stream (one number per topic counted 49999)."""
+    g = SequenceGaps()
+    for k in range(1, 200):
+        g.add(50000 + k)
+        g.add(k)
+    assert g.dropped == 0
+    g.add(50202)               # 50200 and 50201 lost
+    g.add(203)                 # 200, 201, 202 lost
+    assert g.dropped == 5
+    for k in range(1, 50):     # a third publisher, restarted at 1
+        g.add(k)
+    assert g.dropped == 5
+    # two publishers in step with each other: still exact
+    h = SequenceGaps()
+    for k in range(1, 100):
+        h.add(k)
+        if k != 50:
+            h.add(k)
+    assert h.dropped == 1
 
 
 def test_load_wing(tmp_path):
