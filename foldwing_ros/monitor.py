@@ -230,8 +230,6 @@ class FlutterMonitor(Node):
         self._t_lock = threading.Lock()
         self._last_level: Optional[int] = None
         self._last_warning: Optional[bool] = None
-        self._warning_lock = threading.Lock()
-        self._warning_t = 0                   # stamp of the last ~/flutter_warning published
         self._last_pwarning: Optional[bool] = None
         self._last_log = 0.0
         self._closing = False
@@ -276,6 +274,10 @@ class FlutterMonitor(Node):
         self.pub_config = pub(String, "~/config", LATCHED)
         self.pub_diag = pub(DiagnosticArray, "/diagnostics", RELIABLE)
         self._latched = {self.pub_warning, self.pub_p_warning, self.pub_envelope, self.pub_config}
+        # published by the input thread and by the timer: publisher → stamp of the last sent
+        self._shared = {p: 0 for p in (self.pub_warning, self.pub_p_damping, self.pub_p_flutter,
+                                       self.pub_p_margin, self.pub_p_warning)}
+        self._shared_lock = threading.Lock()
 
         # The input subscriptions live on a companion node without parameter services
         # ("foldwing_monitor_io", same namespace), spun by its own loop (InputLoop):
@@ -536,17 +538,17 @@ class FlutterMonitor(Node):
             rec.write(pub.topic_name, T.TYPE_OF[type(msg)], _cdr(msg), t)
 
     def _send(self, pub, msg, t: int) -> bool:
-        """Publish ``msg``, stamped ``t``; ``~/flutter_warning`` only if no newer one
-        went out (the input thread sends it under the lock, the timer after it).
-        True if published."""
-        if pub is not self.pub_warning:
+        """Publish ``msg``, stamped ``t``.  On a topic that both the input thread (under
+        the lock) and the timer (after it) publish, only if no newer message went out
+        on it.  True if published."""
+        if pub not in self._shared:
             pub.publish(msg)
             return True
-        with self._warning_lock:
-            if t <= self._warning_t:
+        with self._shared_lock:
+            if t <= self._shared[pub]:
                 return False
             pub.publish(msg)
-            self._warning_t = t
+            self._shared[pub] = t
             return True
 
     def _metadata(self) -> dict:
@@ -745,10 +747,9 @@ class FlutterMonitor(Node):
         # The inputs wait on the lock, and each publish to a matched reader takes about
         # 0.1 ms here (docs/performance.md).  Under the lock: the logic and the recording
         # (in order).  The DDS publishes after it: ~/modes, ~/exact/*, ~/flutter_warning
-        # (unless the input thread has published a newer one), and /diagnostics (the
-        # costly one, about 60 key-values, at diagnostics_rate or at once on a change
-        # of level or recording status).  ~/predicted/* stays under the lock: the
-        # input thread publishes it too, on each command.
+        # and ~/predicted/* (unless the input thread has published a newer one since),
+        # and /diagnostics (the costly one, about 60 key-values, at diagnostics_rate or
+        # at once on a change of level or recording status).
         now = time.monotonic()
         periodic = now >= self._next_diag
         lat = self._latency_values() if periodic else None
@@ -762,7 +763,7 @@ class FlutterMonitor(Node):
             self._publish(self.pub_warning, Bool(data=st.warning), t, later)
             self._last_warning = st.warning
             self._publish(self.pub_modes, T.modes_msg(st), t, later)
-            self._publish_prediction(st, t)
+            self._publish_prediction(st, t, later)
             key = (st.level,) + self._recording_key()
             if periodic or key != self._diag_key:
                 if lat is None:
@@ -779,14 +780,14 @@ class FlutterMonitor(Node):
             self._last_log = time.monotonic()
             self.get_logger().info(self._status_line(st))
 
-    def _publish_prediction(self, st: Status, t: int) -> None:
+    def _publish_prediction(self, st: Status, t: int, later: Optional[list] = None) -> None:
         pr = st.prediction
         if self.logic.command.t_any is None:
             return
-        self._publish(self.pub_p_damping, Float64(data=float(pr.damping_margin)), t)
-        self._publish(self.pub_p_flutter, Float64(data=float(pr.flutter_speed)), t)
-        self._publish(self.pub_p_margin, Float64(data=float(pr.speed_margin)), t)
-        self._publish(self.pub_p_warning, Bool(data=bool(pr.warning)), t)
+        self._publish(self.pub_p_damping, Float64(data=float(pr.damping_margin)), t, later)
+        self._publish(self.pub_p_flutter, Float64(data=float(pr.flutter_speed)), t, later)
+        self._publish(self.pub_p_margin, Float64(data=float(pr.speed_margin)), t, later)
+        self._publish(self.pub_p_warning, Bool(data=bool(pr.warning)), t, later)
         if pr.warning != self._last_pwarning:
             self._last_pwarning = pr.warning
             if pr.warning:

@@ -401,6 +401,11 @@ def test_exact_rate_is_a_limit(node, probe):
     settle(probe, math.radians(30), 10.0, seconds=0.3)
 
 
+def node_modes_msg(node, t):
+    from foldwing_ros import topics
+    return topics.modes_msg(node.logic.evaluate(t, commit=False))
+
+
 def _no_seq(t_ns=None):
     """A message info without a sequence number: not counted against any publisher."""
     return {"source_timestamp": time.time_ns() if t_ns is None else t_ns}
@@ -440,14 +445,19 @@ def test_inputs_taken_together_publish_once(node, probe):
 
 
 def test_late_warning_never_overtakes_a_newer_one(node):
-    """The timer publishes ~/flutter_warning after releasing the lock: one evaluated
-    before a newer input's warning must not go out after it."""
+    """The timer publishes ~/flutter_warning and ~/predicted/* after releasing the lock:
+    one evaluated before a newer input's must not go out after it."""
     from std_msgs.msg import Bool
     with node._lock:
         t = node._now()
         now = bool(node._last_warning)
         assert node._send(node.pub_warning, Bool(data=now), t)
         assert not node._send(node.pub_warning, Bool(data=not now), t - 1)
+        if node._last_pwarning is not None:       # a command has been given
+            pw = bool(node._last_pwarning)
+            assert node._send(node.pub_p_warning, Bool(data=pw), t)
+            assert not node._send(node.pub_p_warning, Bool(data=not pw), t - 1)
+        assert node._send(node.pub_modes, node_modes_msg(node, t), t - 1)   # timer-only topic
 
 
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="needs Linux SCHED_IDLE")
