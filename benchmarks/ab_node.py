@@ -2,6 +2,7 @@
 """The node benchmark, this tree against another revision, side by side in one run.
 
     .venv/bin/python benchmarks/ab_node.py [--base REV] [--rounds 5] [--seconds 10] [--rebuild]
+                                           [-p NAME:=VALUE ...]
 
 (with the environment of bench_node.py).  Each round runs ``bench_node.py --json`` once
 for the monitor of ``--base`` (from ``git archive``) and once for this tree's, in
@@ -55,6 +56,8 @@ def one(path: str, a) -> dict:
            "--seconds", str(a.seconds), "--monitor-path", path]
     if not a.rebuild:
         cmd.append("--skip-rebuild")
+    for kv in a.param:
+        cmd += ["-p", kv]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     if out.returncode != 0:
         raise SystemExit(f"bench_node.py failed ({path}):\n{out.stderr[-2000:]}")
@@ -67,6 +70,8 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--seconds", type=float, default=10.0, help="length of each rate phase")
     ap.add_argument("--rebuild", action="store_true", help="also ~/check during a rebuild")
+    ap.add_argument("-p", "--param", action="append", default=[],
+                    help="NAME:=VALUE, a node parameter for both (repeatable)")
     a = ap.parse_args(argv)
     tmp = tempfile.mkdtemp(prefix="fw_ab_")
     paths = {"base": tree(a.base, os.path.join(tmp, "base")),
