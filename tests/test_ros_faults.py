@@ -24,14 +24,11 @@ os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="foldwing_roslog_")
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("rosbags")
 
-from foldwing_core import presets  # noqa: E402
-from foldwing_ros import envelope as E  # noqa: E402
+from helpers import monitor_setup  # noqa: E402
 from foldwing_ros.mcap_tools import is_complete, read_session  # noqa: E402
-from foldwing_ros.testing import (BURST_BASE, TEST_GRID_PARAMS, Probe,  # noqa: E402
-                                  ros_environment, start_burst, start_monitor, stop_process)
+from foldwing_ros.testing import (BURST_BASE, TEST_GRID_PARAMS, start_burst,  # noqa: E402
+                                  start_monitor, stop_process)
 
-GRID = E.Grid(TEST_GRID_PARAMS["envelope.fold_step_deg"], TEST_GRID_PARAMS["envelope.u_max"],
-              TEST_GRID_PARAMS["envelope.speed_step"], TEST_GRID_PARAMS["n_modes"])
 PSI = math.radians(30)
 STALE_TIMEOUT = 0.4
 PUBLISH_RATE = 20.0
@@ -41,16 +38,7 @@ SCHEDULING = 0.05
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
-    cache = str(tmp_path_factory.getbasetemp() / "envelope_cache")
-    E.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=cache)
-    base = tmp_path_factory.mktemp("faults")
-    env = ros_environment(str(base / "ros_log"))
-    rclpy.init()
-    probe = Probe(name="probe_faults")
-    yield {"cache": cache, "base": base, "env": env, "probe": probe}
-    probe.feed(None)
-    probe.close()
-    rclpy.shutdown()
+    yield from monitor_setup(tmp_path_factory, "faults")
 
 
 def _params(s, **extra):

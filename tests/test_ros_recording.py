@@ -21,28 +21,16 @@ os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="foldwing_roslog_")
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("rosbags")
 
-from foldwing_core import presets  # noqa: E402
-from foldwing_ros import envelope as E  # noqa: E402
+from helpers import monitor_setup  # noqa: E402
 from foldwing_ros.mcap_tools import is_complete, read_metadata, read_session, recover  # noqa: E402
-from foldwing_ros.testing import (TEST_GRID_PARAMS, Probe, ros_environment,  # noqa: E402
-                                  start_monitor, stop_process)
-
-GRID = E.Grid(TEST_GRID_PARAMS["envelope.fold_step_deg"], TEST_GRID_PARAMS["envelope.u_max"],
-              TEST_GRID_PARAMS["envelope.speed_step"], TEST_GRID_PARAMS["n_modes"])
+from foldwing_ros.testing import TEST_GRID_PARAMS, start_monitor, stop_process  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
-    cache = str(tmp_path_factory.getbasetemp() / "envelope_cache")
-    E.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=cache)
-    base = tmp_path_factory.mktemp("rec")
-    env = ros_environment(str(base / "ros_log"))
-    env["XDG_CACHE_HOME"] = str(base / "xdg")
-    rclpy.init()
-    probe = Probe(name="probe_rec")
-    yield {"cache": cache, "base": base, "env": env, "probe": probe}
-    probe.close()
-    rclpy.shutdown()
+    for s in monitor_setup(tmp_path_factory, "rec"):
+        s["env"]["XDG_CACHE_HOME"] = str(s["base"] / "xdg")
+        yield s
 
 
 def _params(s, **extra):
