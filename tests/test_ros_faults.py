@@ -163,10 +163,11 @@ def test_stale_while_envelope_builds_then_ok(setup):
     probe = s["probe"]
     probe.clear()
     probe.forget("envelope")                      # latched by the last monitor
-    # a finer grid on one worker than the other tests: a build of several seconds, so
-    # the window is there even when DDS discovery of the new node is slow
+    # a finer grid on one worker than the other tests: a build of several seconds (4.5 s
+    # here; 7.5° took 2.1 s, and DDS discovery of the new node can take 1-2 s of that),
+    # so the window is there even when discovery is slow
     mon = start_monitor(_params(s, **{"envelope.use_cache": False, "envelope.workers": 1,
-                                      "envelope.fold_step_deg": 7.5}),
+                                      "envelope.fold_step_deg": 3.0}),
                         s["env"], str(s["base"] / "monitor_build.log"))
     try:
         probe.feed(PSI, 10.0)
