@@ -2,7 +2,7 @@
 """The node benchmark, this tree against another revision, side by side in one run.
 
     .venv/bin/python benchmarks/ab_node.py [--base REV] [--rounds 5] [--seconds 10] [--rebuild]
-                                           [-p NAME:=VALUE ...]
+                                           [--lean] [-p NAME:=VALUE ...]
 
 (with the environment of bench_node.py).  Each round runs ``bench_node.py --json`` once
 for the monitor of ``--base`` (from ``git archive``) and once for this tree's, in
@@ -56,6 +56,8 @@ def one(path: str, a) -> dict:
            "--seconds", str(a.seconds), "--monitor-path", path]
     if not a.rebuild:
         cmd.append("--skip-rebuild")
+    if a.lean:
+        cmd.append("--lean")
     for kv in a.param:
         cmd += ["-p", kv]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
@@ -70,6 +72,7 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--seconds", type=float, default=10.0, help="length of each rate phase")
     ap.add_argument("--rebuild", action="store_true", help="also ~/check during a rebuild")
+    ap.add_argument("--lean", action="store_true", help="bench_node.py --lean (a lean probe)")
     ap.add_argument("-p", "--param", action="append", default=[],
                     help="NAME:=VALUE, a node parameter for both (repeatable)")
     a = ap.parse_args(argv)

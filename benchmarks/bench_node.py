@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """The node targets of issue 5, measured against a real monitor process.
 
-    .venv/bin/python benchmarks/bench_node.py [--seconds 10] [--skip-rebuild] [--json]
+    .venv/bin/python benchmarks/bench_node.py [--seconds 10] [--skip-rebuild] [--lean] [--floor]
+                                              [--json]
 
 (with the environment of ./scripts/test: AMENT_PREFIX_PATH, a ROS_DOMAIN_ID, loopback
 discovery; ``scripts/test`` exports them, or see docs/ros.md §1).
@@ -16,7 +17,15 @@ default grid; the envelope must be in the cache, which ``./scripts/run`` fills),
    (received by this process); inputs taken and dropped; the age of the input the node
    last used, sampled by ``~/check`` (a growing queue would show as a growing age);
 3. ``~/check`` round trips while the envelope is rebuilt from the core (no cache);
-4. RSS of the node process (and of its exact-solver child, apart).
+4. RSS of the node process (and of its exact-solver child, apart);
+5. with ``--floor``: the same 100 Hz input to a bare rclpy relay (benchmarks/relay.py)
+   in the node's place, which only takes and publishes: the floor under the target.
+
+Each rate phase also reports the host's steal (/proc/stat): on a shared VM the p99
+follows it.  ``--lean`` gives the node a probe that reads what a controller reads
+(the three margins, plus the diagnostics and envelope the benchmark needs) and calls
+``~/check`` once a second; the default probe reads every output and calls it at 20 Hz,
+and on 2 cores its Python work competes with the node's (docs/performance.md).
 
 Prints one table: target, measured, met or not.  Nothing here asserts.
 """
@@ -42,6 +51,7 @@ from foldwing_ros.testing import (BURST_BASE, Probe, children, ros_environment, 
                                   start_monitor, stop_process)
 
 PSI = math.radians(30.0)
+LEAN_OUTPUTS = ("damping_margin", "flutter_speed", "envelope", "diagnostics")
 
 
 def rss_mb(pid: int) -> dict:
@@ -54,6 +64,22 @@ def rss_mb(pid: int) -> dict:
     except OSError:
         pass
     return out
+
+
+def cpu_times() -> list:
+    """The machine's CPU time counters (/proc/stat, all CPUs), in ticks."""
+    try:
+        with open("/proc/stat") as f:
+            return [int(v) for v in f.readline().split()[1:]]
+    except OSError:
+        return []
+
+
+def steal_percent(t0: list, t1: list) -> float:
+    """% of the machine's CPU time stolen by the hypervisor between two cpu_times():
+    on a shared VM the time our vCPUs wanted to run but the host ran another guest."""
+    d = [b - a for a, b in zip(t0, t1)]
+    return 100.0 * d[7] / sum(d) if len(d) > 7 and sum(d) > 0 else math.nan
 
 
 def pct(x, qs=(50, 99, 100)):
@@ -73,7 +99,10 @@ class Bench:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         rclpy.init()
         self.rclpy = rclpy
-        self.probe = Probe(name="bench_probe")
+        # --lean: a probe that reads what a controller reads (the margins, and the
+        # diagnostics and envelope the benchmark needs), and ~/check once a second
+        self.probe = Probe(name="bench_probe", outputs=LEAN_OUTPUTS if args.lean else None)
+        self.check_period = 1.0 if args.lean else 0.05
         self.margins: list = []
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.probe.node.create_subscription(
@@ -167,6 +196,7 @@ class Bench:
         u_crit = chk["critical_speed_mps"]
         d0 = self.wait_diag_after(time.time_ns())
         self.margins.clear()
+        c0 = cpu_times()
         # the burst sets t0 when it starts sending, and its first airspeed is BURST_BASE
         proc = start_burst(self.env, rate, seconds, reliable=reliable, fold=PSI)
         samples = []
@@ -177,8 +207,9 @@ class Bench:
             ok, chk = pr.check()
             check_ms.append((time.perf_counter() - t) * 1e3)
             samples.append((time.time_ns(), chk["airspeed_mps"]))
-            time.sleep(0.05)
+            time.sleep(self.check_period)
         res = json.loads(proc.communicate(timeout=30)[0].strip().splitlines()[-1])
+        steal = steal_percent(c0, cpu_times())
         t0 = res["t0_ns"]
         # age of the input the node used when ~/check answered (only once the burst is on)
         ages = [(t - t0) * 1e-9 - (u - BURST_BASE) for t, u in samples
@@ -207,7 +238,7 @@ class Bench:
                "e2e_ms": pct(lat), "e2e_samples": len(lat),
                "age_s_max": max(ages) if ages else math.nan,
                "age_s_last": ages[-1] if ages else math.nan,
-               "check_ms": pct(check_ms)}
+               "check_ms": pct(check_ms), "steal_percent": steal}
         ok, chk = pr.check()
         out["final_airspeed_is_last_sent"] = abs((chk["airspeed_mps"] or 0) -
                                                  res["last_airspeed"]) < 1e-12
@@ -237,6 +268,25 @@ class Bench:
         return {"calls": len(times), "check_ms": pct(times), "build_s": build_s,
                 "levels": sorted(levels)}
 
+    # ---- 5. the floor: a bare rclpy relay in the monitor's place
+    def floor_phase(self, seconds: float) -> dict:
+        """benchmarks/relay.py where the monitor was, the same probe and publisher."""
+        import signal
+        relay = subprocess.Popen([sys.executable, os.path.join(HERE, "relay.py")], env=self.env,
+                                 cwd=self.tmp, stdout=subprocess.PIPE, text=True)
+        try:
+            time.sleep(2.0)                        # discovery, as for the monitor's phases
+            c0 = cpu_times()
+            proc = start_burst(self.env, 100.0, seconds, fold=PSI)
+            res = json.loads(proc.communicate(timeout=seconds + 60)[0].strip().splitlines()[-1])
+            steal = steal_percent(c0, cpu_times())
+        finally:
+            relay.send_signal(signal.SIGINT)
+            out = relay.communicate(timeout=30)[0]
+        r = json.loads(out.strip().splitlines()[-1])
+        return {"sent": res["sent"], "inputs": r["inputs"], "ms": r["ms"] or [math.nan] * 3,
+                "steal_percent": steal}
+
     def run(self):
         a = self.args
         load0 = os.getloadavg()
@@ -252,8 +302,9 @@ class Bench:
         kids = {c: rss_mb(c) for c in children(self.mon.pid)}
         rb = None if a.skip_rebuild else self.check_during_rebuild()
         rss_after = rss_mb(self.mon.pid)
-        load1 = os.getloadavg()
         stop_process(self.mon)
+        floor = self.floor_phase(a.seconds) if a.floor else None
+        load1 = os.getloadavg()
         self.probe.close()
         self.rclpy.shutdown()
         return {"date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
@@ -261,7 +312,7 @@ class Bench:
                            f"{platform.platform()}, Python {platform.python_version()}",
                 "executor": a.executor or os.environ.get("FOLDWING_EXECUTOR", "default"),
                 "monitor": a.monitor_path or "this tree",
-                "rt_priority": a.thread_priority,
+                "rt_priority": a.thread_priority, "lean_probe": a.lean, "floor": floor,
                 "loadavg_before": load0, "loadavg_after": load1,
                 "startup_s": st, "ready_s": self.ready, "phases": phases, "rss_mb": rss, "rss_after_rebuild_mb":
                 rss_after, "children_rss_mb": kids, "rebuild": rb}
@@ -289,7 +340,8 @@ def table(r: dict) -> str:
             rows.append((f"{ph['rate_hz']:g} Hz ({q}): input -> margin published, in node",
                          "p99 <= 2 ms",
                          f"p50 {f(n[0])} / p99 {f(n[1])} / max {f(n[2])} ms "
-                         f"({ph['node_samples']} inputs)", n[1] <= 2.0))
+                         f"({ph['node_samples']} inputs; host steal "
+                         f"{f(ph.get('steal_percent'), '.1f')} %)", n[1] <= 2.0))
             rows.append((f"{ph['rate_hz']:g} Hz ({q}): input -> margin received, end to end",
                          "(for reference)",
                          f"p50 {f(e[0])} / p99 {f(e[1])} / max {f(e[2])} ms", None))
@@ -311,6 +363,12 @@ def table(r: dict) -> str:
             rows.append((f"{ph['rate_hz']:g} Hz ({q}): input -> margin published, in node",
                          "(for reference)",
                          f"p50 {f(n[0])} / p99 {f(n[1])} / max {f(n[2])} ms", None))
+    fl = r.get("floor")
+    if fl:
+        m = fl["ms"]
+        rows.append(("100 Hz: bare rclpy relay in the node's place (the floor)", "(for reference)",
+                     f"p50 {f(m[0])} / p99 {f(m[1])} / max {f(m[2])} ms ({fl['inputs']} inputs; "
+                     f"host steal {f(fl['steal_percent'], '.1f')} %)", None))
     rb = r["rebuild"]
     if rb:
         c = rb["check_ms"]
@@ -327,6 +385,7 @@ def table(r: dict) -> str:
     w = [max(len(x[i]) for x in rows) for i in range(3)]
     lines = [f"# {r['date_utc']}; {r['machine']}; monitor from {r['monitor']}, "
              f"executor {r['executor']}"
+             + (", lean probe" if r.get("lean_probe") else ", full probe (every output)")
              + (f", thread_priority {r['rt_priority']} (SCHED_FIFO)" if r.get("rt_priority")
                 else ""),
              "# load average before " + " ".join(f"{x:.2f}" for x in r["loadavg_before"]) +
@@ -357,6 +416,12 @@ def main(argv=None):
                     help="the node's thread_priority parameter (SCHED_FIFO; 0 = normal)")
     ap.add_argument("-p", "--param", action="append", default=[],
                     help="NAME:=VALUE, another node parameter (repeatable)")
+    ap.add_argument("--lean", action="store_true",
+                    help="the probe reads only the margins, the diagnostics and the envelope, "
+                         "and calls ~/check once a second (default: every output, 20 Hz)")
+    ap.add_argument("--floor", action="store_true",
+                    help="also measure a bare rclpy relay (benchmarks/relay.py) in the "
+                         "monitor's place: what rclpy and Fast DDS alone cost here")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     r = Bench(a).run()

@@ -215,6 +215,11 @@ class Envelope:
         self._uf, self._ud = uf, ud
         self._zf = np.concatenate([self.zeta, self.freq], axis=2)      # (P, S, 2M) real
         self._crit_cache: dict = {}
+        # plain floats for the per-input path (damping_at, contains): a numpy call there
+        # costs 30-100 µs when the caches are cold, as they are between inputs
+        self._zeta_rows = self.zeta.tolist()                         # [P][S][M]
+        self._np, self._ns = len(self.psi), len(self.speeds)
+        self._psi_max, self._u_max = float(self.psi[-1]), float(self.speeds[-1])
 
     # ---- identity
     @property
@@ -231,7 +236,7 @@ class Envelope:
 
     @property
     def u_max(self) -> float:
-        return float(self.speeds[-1])
+        return self._u_max
 
     def wing(self, psi: float = 0.0) -> Wing:
         return wing_from_key(self.doc["wing"]).replace(psi=float(psi))
@@ -239,11 +244,22 @@ class Envelope:
     # ---- interpolation
     def _psi_cell(self, psi: float) -> tuple[int, float]:
         x = psi / self._dpsi
-        i = min(max(int(x), 0), len(self.psi) - 2) if len(self.psi) > 1 else 0
-        return i, (x - i) if len(self.psi) > 1 else 0.0
+        i = min(max(int(x), 0), self._np - 2) if self._np > 1 else 0
+        return i, (x - i) if self._np > 1 else 0.0
+
+    def _cell(self, psi: float, speed: float) -> tuple:
+        """Grid cell and bilinear weights at (ψ, U), clamped to the grid:
+        (i, j, a, b, w00, w01, w10, w11) for the corners (ψ_i|j, U_a|b)."""
+        i, t = self._psi_cell(psi)
+        j = min(i + 1, self._np - 1)
+        y = min(max(speed, 0.0), self._u_max) / self._du
+        a = min(int(y), self._ns - 2) if self._ns > 1 else 0
+        s = (y - a) if self._ns > 1 else 0.0
+        b = min(a + 1, self._ns - 1)
+        return i, j, a, b, (1 - t) * (1 - s), (1 - t) * s, t * (1 - s), t * s
 
     def contains(self, psi: float, speed: float) -> bool:
-        return (0.0 <= psi <= self.psi[-1] + 1e-12) and (0.0 <= speed <= self.u_max)
+        return (0.0 <= psi <= self._psi_max + 1e-12) and (0.0 <= speed <= self._u_max)
 
     def flutter_at(self, psi: float) -> "Critical":
         """The first instability at fold angle ψ (rad), as a :class:`Critical`.
@@ -320,19 +336,29 @@ class Envelope:
 
     def modes_at(self, psi: float, speed: float, with_eta: bool = True):
         """(ζ[M], f[M] Hz, η[M] rad/s or None) at (ψ, U), bilinear; clamped to the grid."""
-        i, t = self._psi_cell(psi)
-        j = min(i + 1, len(self.psi) - 1)
-        y = min(max(speed, 0.0), self.u_max) / self._du
-        a = min(int(y), len(self.speeds) - 2) if len(self.speeds) > 1 else 0
-        s = (y - a) if len(self.speeds) > 1 else 0.0
-        b = min(a + 1, len(self.speeds) - 1)
-        w00, w01, w10, w11 = (1 - t) * (1 - s), (1 - t) * s, t * (1 - s), t * s
+        i, j, a, b, w00, w01, w10, w11 = self._cell(psi, speed)
 
         def bil(arr):
             return w00 * arr[i, a] + w01 * arr[i, b] + w10 * arr[j, a] + w11 * arr[j, b]
         zf = bil(self._zf)
         m = self.eta.shape[2]
         return zf[:m], zf[m:], (bil(self.eta) if with_eta else None)
+
+    def damping_at(self, psi: float, speed: float) -> tuple[float, int]:
+        """(min ζ, its mode) at (ψ, U): the least ζ of :meth:`modes_at`, bit for bit,
+        in plain Python for the per-input path (no arrays: see ``__post_init__``)."""
+        i, j, a, b, w00, w01, w10, w11 = self._cell(psi, speed)
+        r00, r01 = self._zeta_rows[i][a], self._zeta_rows[i][b]
+        r10, r11 = self._zeta_rows[j][a], self._zeta_rows[j][b]
+        best, k = math.inf, -1
+        for m in range(len(r00)):
+            # the order of modes_at's sum, so the same rounding
+            z = w00 * r00[m] + w01 * r01[m] + w10 * r10[m] + w11 * r11[m]
+            if z != z:                           # NaN: np.argmin returns the first one
+                return z, m
+            if z < best or k < 0:                # the first minimum, as np.argmin
+                best, k = z, m
+        return best, k
 
     # ---- messages
     def table(self) -> np.ndarray:

@@ -13,6 +13,7 @@ returns.  Invalid input is counted per kind and never used.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
@@ -178,14 +179,33 @@ class Status:
     speed_margin: float = math.nan           # 1 − U/U_crit
     damping_margin: float = math.nan         # min ζ over tracked modes
     damping_mode: int = -1
-    mode_freq: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    mode_zeta: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # (envelope, ψ, U) of mode_freq/mode_zeta, computed on first use: the input path
+    # publishes only their minimum, and arrays cost it 100+ µs with cold caches
+    modes_at: Optional[tuple] = field(default=None, repr=False, compare=False)
     exact_damping_margin: float = math.nan
     exact_critical_speed: float = math.nan
     exact_age: float = math.nan
     exact_used: bool = False
     envelope: str = ""
     prediction: Prediction = field(default_factory=Prediction)
+
+    @property
+    def mode_zeta(self) -> np.ndarray:
+        """Damping ratio per tracked mode at the state (empty without one)."""
+        return self._modes[0]
+
+    @property
+    def mode_freq(self) -> np.ndarray:
+        """Frequency per tracked mode at the state, Hz (empty without one)."""
+        return self._modes[1]
+
+    @functools.cached_property
+    def _modes(self) -> tuple:
+        if self.modes_at is None:
+            return np.zeros(0), np.zeros(0)
+        env, psi, U = self.modes_at
+        zeta, freq, _ = env.modes_at(psi, U, with_eta=False)
+        return zeta, freq
 
     @property
     def safe(self) -> bool:
@@ -342,14 +362,12 @@ class MonitorLogic:
     def _margins(self, psi: float, U: float):
         env = self.envelope
         c = env.flutter_at(psi)
-        zeta, freq, _ = env.modes_at(psi, U, with_eta=False)
-        k = int(np.argmin(zeta))
-        z = float(zeta[k])
+        z, k = env.damping_at(psi, U)
         if abs(z) <= NEUTRAL:
             z = 0.0
         crit = c.speed
         margin = (1.0 - U / crit) if crit > 0 else -math.inf
-        return c, zeta, freq, k, z, crit, margin
+        return c, k, z, crit, margin
 
     def evaluate(self, t: int, commit: bool = True) -> Status:
         """The status at time ``t`` (ns) from the inputs so far.
@@ -392,12 +410,12 @@ class MonitorLogic:
             error = True
             have = False
         if have:
-            c, zeta, freq, k, z, crit, margin = self._margins(psi, U)
+            c, k, z, crit, margin = self._margins(psi, U)
             st.flutter_speed, st.flutter_frequency = c.flutter_speed, c.frequency
             st.divergence_speed = c.divergence_speed
             st.critical_speed, st.critical_kind, st.critical_mode = crit, c.kind, c.mode
             st.speed_margin, st.damping_margin, st.damping_mode = margin, z, k
-            st.mode_freq, st.mode_zeta = freq, zeta
+            st.modes_at = (env, psi, U)
             # the exact core's view of (nearly) this state: it can only make things stricter
             z_used, m_used = z, margin
             ex = self.exact
@@ -472,7 +490,7 @@ class MonitorLogic:
             if commit:
                 self._plat.on = True
             return p
-        c, zeta, freq, k, z, crit, margin = self._margins(p.fold_angle, U)
+        c, k, z, crit, margin = self._margins(p.fold_angle, U)
         p.flutter_speed, p.critical_speed, p.speed_margin, p.damping_margin = (
             c.flutter_speed, crit, margin, z)
         on = self._plat.update(margin, z, s, commit)

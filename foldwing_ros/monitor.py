@@ -228,6 +228,7 @@ class FlutterMonitor(Node):
         self.logic = MonitorLogic(self._settings(), fold_joint=p("fold_joint"))
         self._last_t = 0
         self._t_lock = threading.Lock()
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self._last_level: Optional[int] = None
         self._last_warning: Optional[bool] = None
         self._last_pwarning: Optional[bool] = None
@@ -392,6 +393,8 @@ class FlutterMonitor(Node):
 
     def _applied(self, params) -> None:
         names = {p.name for p in params}
+        if "use_sim_time" in names:
+            self._sim_time = bool(self.get_parameter("use_sim_time").value)
         if names & set(SETTINGS_PARAMS):
             with self._lock:
                 self.logic.settings = self._settings()
@@ -512,10 +515,18 @@ class FlutterMonitor(Node):
         self._publish_config()
 
     # ------------------------------------------------------------------ time, recording
+    def _clock_ns(self) -> int:
+        """The node's clock, ns.  Without ``use_sim_time`` that is the system clock, read
+        directly: rclpy's ``Clock.now()`` builds a Time object, 10-100 µs on the input
+        path with cold caches."""
+        if self._sim_time:
+            return self.get_clock().now().nanoseconds
+        return time.time_ns()
+
     def _now(self) -> int:
         """Receive/evaluation time, ns, strictly increasing (replay aligns on it)."""
         with self._t_lock:
-            t = self.get_clock().now().nanoseconds
+            t = self._clock_ns()
             if t <= self._last_t:
                 t = self._last_t + 1
             self._last_t = t
@@ -898,7 +909,7 @@ class FlutterMonitor(Node):
     @_guarded
     def _srv_check(self, request, response):
         with self._lock:
-            t = max(self.get_clock().now().nanoseconds, self._last_t)
+            t = max(self._clock_ns(), self._last_t)
             st = self.logic.evaluate(t, commit=False)
         response.success = st.safe
         response.message = json.dumps(st.check_dict(), sort_keys=True)

@@ -97,7 +97,8 @@ class Probe:
     """Publishes inputs to and records outputs of the monitor ``monitor`` (a node name).
 
     ``reliable`` selects the QoS of its input publishers (the monitor's
-    sensor-data subscriptions accept both).  Spins in its own thread.
+    sensor-data subscriptions accept both).  ``outputs`` limits the subscriptions to
+    these outputs (names as in :meth:`latest`; default all).  Spins in its own thread.
     """
 
     OUT_FLOAT = ("damping_margin", "flutter_speed", "speed_margin", "predicted/damping_margin",
@@ -105,7 +106,7 @@ class Probe:
     OUT_BOOL = ("flutter_warning", "predicted/flutter_warning")
 
     def __init__(self, monitor: str = "/foldwing_monitor", name: str = "probe",
-                 reliable: bool = True, inputs: str = ""):
+                 reliable: bool = True, inputs: str = "", outputs: Optional[tuple] = None):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
@@ -134,17 +135,17 @@ class Probe:
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         rel = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        for t in self.OUT_FLOAT:
-            n.create_subscription(Float64, f"{self.monitor}/{t}", self._store(t), rel)
-        for t in self.OUT_BOOL:
-            n.create_subscription(Bool, f"{self.monitor}/{t}", self._store(t), latched)
-        n.create_subscription(Float64MultiArray, f"{self.monitor}/envelope",
-                              self._store("envelope"), latched)
-        n.create_subscription(Float64MultiArray, f"{self.monitor}/modes", self._store("modes"), rel)
-        n.create_subscription(Float64MultiArray, f"{self.monitor}/exact/state",
-                              self._store("exact/state"), rel)
-        n.create_subscription(String, f"{self.monitor}/config", self._store("config"), latched)
-        n.create_subscription(DiagnosticArray, "/diagnostics", self._store("diagnostics"), rel)
+        subs = [(Float64, t, rel) for t in self.OUT_FLOAT]
+        subs += [(Bool, t, latched) for t in self.OUT_BOOL]
+        subs += [(Float64MultiArray, "envelope", latched), (Float64MultiArray, "modes", rel),
+                 (Float64MultiArray, "exact/state", rel), (String, "config", latched),
+                 (DiagnosticArray, "/diagnostics", rel)]
+        # ``outputs``: only these (a benchmark's probe should not load the machine it measures)
+        for typ, t, q in subs:
+            key = t.lstrip("/")
+            if outputs is None or key in outputs:
+                n.create_subscription(typ, t if t.startswith("/") else f"{self.monitor}/{t}",
+                                      self._store(key), q)
         self.cli_check = n.create_client(Trigger, f"{self.monitor}/check")
         self.cli_rec = n.create_client(SetBool, f"{self.monitor}/set_recording")
         self.cli_reload = n.create_client(Trigger, f"{self.monitor}/reload")

@@ -117,11 +117,16 @@ class ExactWorker:
     # ---- worker thread
     def _start_child(self) -> None:
         parent, child = self._ctx.Pipe()
-        self._proc = self._ctx.Process(target=_serve, args=(child,), daemon=True,
-                                       name="foldwing-exact-child")
-        self._proc.start()
-        child.close()
-        self._conn = parent
+        proc = self._ctx.Process(target=_serve, args=(child,), daemon=True,
+                                 name="foldwing-exact-child")
+        try:
+            proc.start()              # may fail (EAGAIN, ENOMEM): then nothing is kept
+        except BaseException:
+            parent.close()
+            raise
+        finally:
+            child.close()
+        self._proc, self._conn = proc, parent
         self._env_sent = None
 
     def _kill(self) -> None:

@@ -57,6 +57,81 @@ def test_envelope_between_nodes_within_bound(env):
     assert crit.speed <= exf.critical_speed + 0.5
 
 
+def test_damping_at_is_the_least_of_modes_at(env):
+    """The per-input damping margin (plain Python) is modes_at's least ζ and its mode,
+    bit for bit, inside and outside the grid (clamped), and NaN where modes_at has one."""
+    rng = np.random.default_rng(7)
+    pts = list(zip(rng.uniform(-0.2, env.psi[-1] + 0.2, 400), rng.uniform(-5, env.u_max + 5, 400)))
+    pts += [(float(p), float(u)) for p in env.psi for u in (0.0, 20.0, env.u_max)]
+    for psi, U in pts:
+        zeta, _, _ = env.modes_at(psi, U, with_eta=False)
+        k = int(np.argmin(zeta))
+        assert env.damping_at(psi, U) == (float(zeta[k]), k)
+    eta = env.eta.copy()
+    eta[1, 10, 2] = np.nan
+    bad = E.Envelope(key="nan", doc=env.doc, psi=env.psi, speeds=env.speeds, eta=eta,
+                     flutter_speed=env.flutter_speed, flutter_frequency=env.flutter_frequency,
+                     flutter_mode=env.flutter_mode, divergence_speed=env.divergence_speed,
+                     converged=env.converged)
+    z, k = bad.damping_at(float(env.psi[1]), float(env.speeds[10]))
+    zeta, _, _ = bad.modes_at(float(env.psi[1]), float(env.speeds[10]), with_eta=False)
+    assert math.isnan(z) and k == int(np.argmin(zeta)) == 2
+
+
+def test_status_mode_arrays_on_demand(env):
+    """Status.mode_zeta/mode_freq (for ~/modes and replay) are modes_at at the state,
+    computed when first read; empty without a state."""
+    lg = MonitorLogic(Settings())
+    assert len(lg.evaluate(S).mode_zeta) == 0
+    lg.set_envelope(env)
+    psi, U = math.radians(37.0), 17.3
+    lg.on_fold_angle(psi, S)
+    lg.on_airspeed(U, S)
+    st = lg.evaluate(2 * S)
+    zeta, freq, _ = env.modes_at(psi, U, with_eta=False)
+    np.testing.assert_array_equal(st.mode_zeta, zeta)
+    np.testing.assert_array_equal(st.mode_freq, freq)
+    assert st.damping_margin == zeta.min() and st.damping_mode == int(np.argmin(zeta))
+
+
+def test_exact_worker_survives_a_failed_start(env, monkeypatch):
+    """A child that cannot be started (spawn fails, e.g. EAGAIN) is a counted error and
+    the next job starts one: the worker thread lives on (it used to die on an assert)."""
+    import errno
+    import time
+    from foldwing_ros.worker import ExactWorker
+    got = []
+    w = ExactWorker(lambda res, key: got.append(res), lambda res, key: None, rate=50.0,
+                    flutter_period=1e9)
+    real = w._ctx.Process
+    fails = [1]
+
+    class Flaky:
+        def __init__(self, *a, **k):
+            self._p = real(*a, **k)
+
+        def start(self):
+            if fails[0]:
+                fails[0] -= 1
+                raise OSError(errno.EAGAIN, "Resource temporarily unavailable")
+            self._p.start()
+
+        def __getattr__(self, name):
+            return getattr(self._p, name)
+    monkeypatch.setattr(w._ctx, "Process", Flaky)
+    try:
+        w.set_envelope(env)
+        w.request(math.radians(30.0), 10.0)
+        t_end = time.monotonic() + 60
+        while not got and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert got and got[0].converged
+        assert w.errors == 1 and "Resource temporarily unavailable" in w.last_error
+        assert w._thread.is_alive()
+    finally:
+        w.stop()
+
+
 def test_cache_key_and_roundtrip(env, tmp_path):
     key, doc = E.envelope_key(presets.duke(), "unsteady", GRID)
     assert key == env.key and doc["core_version"] and doc["core_source"]

@@ -1,0 +1,92 @@
+#!/usr/bin/env python3
+"""The floor of the node-latency target: a bare rclpy relay, no foldwing in it.
+
+    python benchmarks/relay.py      (started by bench_node.py --floor; SIGINT ends it)
+
+It stands where the monitor stands (node ``foldwing_monitor``, the same input topics and
+QoS, the same wait-set loop that takes every subscription per round) and for each round
+of fold angle and airspeed publishes three Float64 on the monitor's margin topics,
+reliable, as the monitor does.  It measures what the monitor measures: DDS source
+timestamp → the three published.  On SIGINT it prints one JSON line of percentiles.
+
+Whatever this costs on a machine, rclpy and Fast DDS cost the monitor too: the node's
+own share of its latency is the difference.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+
+
+def main() -> int:
+    import rclpy
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                           qos_profile_sensor_data)
+    from std_msgs.msg import Float64
+
+    sys.setswitchinterval(2e-4)                    # as the monitor
+    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = rclpy.create_node("foldwing_monitor")
+    rel = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    pubs = [node.create_publisher(Float64, f"~/{t}", rel)
+            for t in ("damping_margin", "flutter_speed", "speed_margin")]
+    pending: list = []
+    speed = [0.0]
+
+    def on_fold(msg, info):
+        pending.append(info["source_timestamp"])
+
+    def on_air(msg, info):
+        speed[0] = msg.data
+        pending.append(info["source_timestamp"])
+    subs = [node.create_subscription(Float64, "/fold_angle", on_fold, qos_profile_sensor_data),
+            node.create_subscription(Float64, "/airspeed", on_air, qos_profile_sensor_data)]
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *a: stop.set())
+    signal.signal(signal.SIGTERM, lambda *a: stop.set())
+    lat: list = []
+    with contextlib.ExitStack() as keep:
+        handles = [s.handle for s in subs]
+        for h in handles:
+            keep.enter_context(h)
+        keep.enter_context(node.context.handle)
+        ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, node.context.handle)
+        while not stop.is_set():
+            ws.clear_entities()
+            for h in handles:
+                ws.add_subscription(h)
+            ws.wait(100_000_000)
+            for _ in range(5):
+                took = False
+                for s, h in zip(subs, handles):
+                    got = h.take_message(s.msg_type, s.raw)
+                    if got is not None:
+                        s.callback(*got)
+                        took = True
+                if not took:
+                    break
+                m = 1.0 - speed[0] / 25.0
+                for p in pubs:
+                    p.publish(Float64(data=m))
+                now = time.time_ns()
+                lat.extend(now - t for t in pending)
+                pending.clear()
+    x = np.array(lat, dtype=float) * 1e-6
+    print(json.dumps({"inputs": len(x), "ms": [float(np.percentile(x, q)) for q in (50, 99, 100)]
+                      if len(x) else []}), flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
