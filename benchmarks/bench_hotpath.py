@@ -7,9 +7,10 @@
 the cache, which ``./scripts/run`` fills).
 
 It builds the monitor node in this process (nothing subscribes to its outputs, so a
-publish costs what rclpy and Fast DDS cost with no reader) and times what the input
-thread runs for one fold angle and one airspeed taken in one round: both callbacks and
-the flush that evaluates and publishes the three margins.
+publish costs what rclpy and Fast DDS cost with no reader), gives it an exact
+refinement of the state, as in steady flight, and times what the input thread runs for
+one fold angle and one airspeed taken in one round: both callbacks and the flush that
+evaluates and publishes the three margins.
 
 * **warm**: back to back, everything in the caches;
 * **cold**: after 10 ms asleep, as at 100 Hz input.  On this shared VM the other
@@ -65,6 +66,10 @@ def measure(n: int, gaps=(0.0, 0.01)) -> dict:
         if node.logic.envelope is None:
             raise SystemExit("no envelope (run ./scripts/run once to fill the cache)")
         node.defer_outputs = True                # as under the MonitorRunner
+        # in steady flight the exact refinement of (nearly) this state is there, and
+        # every input compares with it: put one in, as the timer would
+        from foldwing_ros.envelope import exact_state
+        node.logic.on_exact(exact_state(node.logic.envelope, 0.5236, 10.0), node._now())
         fold, air = Float64(data=0.5236), Float64(data=10.0)
         out = {}
         seq = [0]
@@ -77,7 +82,7 @@ def measure(n: int, gaps=(0.0, 0.01)) -> dict:
         for gap in gaps:
             ts = []
             for i in range(n):
-                air.data = 10.0 + 1e-3 * (i % 100)
+                air.data = 10.0 + 1e-4 * (i % 100)        # within 0.01 m/s of the exact state
                 if gap:
                     time.sleep(gap)
                 t0 = time.perf_counter_ns()

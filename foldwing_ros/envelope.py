@@ -556,13 +556,21 @@ def build_envelope(wing: Wing, aero: str, grid: Grid, workers: int = 2,
 class ExactState:
     """Exact eigenvalues of the tracked modes at (ψ, U): ``eta`` rad/s,
     ``zeta``, ``freq`` Hz, ``converged``, ``method`` ("newton" from the
-    envelope's interpolated guess, or "loci" = tracked from still air)."""
+    envelope's interpolated guess, or "loci" = tracked from still air).
+    ``zeta_min``: the least ζ, a float (NaN without modes)."""
     psi: float
     speed: float
     eta: np.ndarray
     converged: bool
     method: str
     seconds: float
+    zeta_min: float = dataclasses.field(init=False, compare=False)
+
+    def __post_init__(self):
+        # once here, not at each input that uses it: numpy on the input path costs
+        # 50-100 µs with cold caches (docs/performance.md, session 4)
+        z = self.zeta
+        object.__setattr__(self, "zeta_min", float(z.min()) if z.size else math.nan)
 
     @property
     def zeta(self) -> np.ndarray:

@@ -429,7 +429,7 @@ class MonitorLogic:
                         error = True
                     elif same:
                         st.exact_used = True
-                        st.exact_damping_margin = float(ex.zeta.min())
+                        st.exact_damping_margin = ex.zeta_min
                         z_used = min(z_used, st.exact_damping_margin)
             exf = self.exact_flutter
             if exf is not None and abs(exf.psi - psi) <= EXACT_PSI_TOL:

@@ -94,6 +94,16 @@ def test_status_mode_arrays_on_demand(env):
     assert st.damping_margin == zeta.min() and st.damping_mode == int(np.argmin(zeta))
 
 
+def test_exact_state_least_damping_is_computed_once(env):
+    """ExactState.zeta_min (read at every input near the refined state) is its least ζ,
+    survives the pipe from the child (pickle) and is NaN without modes."""
+    import pickle
+    ex = E.exact_state(env, math.radians(37.0), 17.3)
+    assert ex.zeta_min == float(ex.zeta.min())
+    assert pickle.loads(pickle.dumps(ex)).zeta_min == ex.zeta_min
+    assert math.isnan(E.ExactState(0.0, 0.0, np.zeros(0, complex), False, "newton", 0.0).zeta_min)
+
+
 def test_exact_worker_survives_a_failed_start(env, monkeypatch):
     """A child that cannot be started (spawn fails, e.g. EAGAIN) is a counted error and
     the next job starts one: the worker thread lives on (it used to die on an assert)."""
