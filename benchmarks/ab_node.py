@@ -32,6 +32,8 @@ METRICS = [
     ("100 Hz end to end p99, ms", lambda r: r["phases"][0]["e2e_ms"][1], True),
     ("1 kHz in node p99, ms", lambda r: r["phases"][1]["node_ms"][1], True),
     ("1 kHz taken, %", lambda r: 100.0 * r["phases"][1]["taken"] / r["phases"][1]["sent"], False),
+    ("100 Hz node CPU per input, ms", lambda r: r["phases"][0].get("cpu_ms_per_input"), True),
+    ("1 kHz node CPU per input, ms", lambda r: r["phases"][1].get("cpu_ms_per_input"), True),
     ("~/check p99 during a rebuild, ms",
      lambda r: r["rebuild"]["check_ms"][1] if r.get("rebuild") else None, True),
     ("start-up to first margin, s", lambda r: r["startup_s"][0], True),

@@ -75,6 +75,16 @@ def cpu_times() -> list:
         return []
 
 
+def process_cpu_s(pid: int) -> float:
+    """CPU time (user + system) of one process so far, s (its children not included)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return math.nan
+
+
 def steal_percent(t0: list, t1: list) -> float:
     """% of the machine's CPU time stolen by the hypervisor between two cpu_times():
     on a shared VM the time our vCPUs wanted to run but the host ran another guest."""
@@ -197,6 +207,7 @@ class Bench:
         d0 = self.wait_diag_after(time.time_ns())
         self.margins.clear()
         c0 = cpu_times()
+        cpu0 = process_cpu_s(self.mon.pid)
         # the burst sets t0 when it starts sending, and its first airspeed is BURST_BASE
         proc = start_burst(self.env, rate, seconds, reliable=reliable, fold=PSI)
         samples = []
@@ -210,6 +221,7 @@ class Bench:
             time.sleep(self.check_period)
         res = json.loads(proc.communicate(timeout=30)[0].strip().splitlines()[-1])
         steal = steal_percent(c0, cpu_times())
+        cpu = process_cpu_s(self.mon.pid) - cpu0
         t0 = res["t0_ns"]
         # age of the input the node used when ~/check answered (only once the burst is on)
         ages = [(t - t0) * 1e-9 - (u - BURST_BASE) for t, u in samples
@@ -238,7 +250,10 @@ class Bench:
                "e2e_ms": pct(lat), "e2e_samples": len(lat),
                "age_s_max": max(ages) if ages else math.nan,
                "age_s_last": ages[-1] if ages else math.nan,
-               "check_ms": pct(check_ms), "steal_percent": steal}
+               "check_ms": pct(check_ms), "steal_percent": steal,
+               # the node's CPU time per input taken (both inputs, all its threads): less
+               # at the mercy of scheduling than a latency percentile
+               "cpu_ms_per_input": 1e3 * cpu / max(1, 2 * recv)}
         ok, chk = pr.check()
         out["final_airspeed_is_last_sent"] = abs((chk["airspeed_mps"] or 0) -
                                                  res["last_airspeed"]) < 1e-12
@@ -363,6 +378,8 @@ def table(r: dict) -> str:
             rows.append((f"{ph['rate_hz']:g} Hz ({q}): input -> margin published, in node",
                          "(for reference)",
                          f"p50 {f(n[0])} / p99 {f(n[1])} / max {f(n[2])} ms", None))
+        rows.append((f"{ph['rate_hz']:g} Hz ({q}): node CPU time per input", "(for reference)",
+                     f"{f(ph.get('cpu_ms_per_input'), '.3f')} ms", None))
     fl = r.get("floor")
     if fl:
         m = fl["ms"]

@@ -1116,6 +1116,14 @@ def main(argv: Optional[list] = None) -> int:
 
     SIGINT and SIGTERM shut down cleanly: workers stop, the session file is
     finished, and its path is printed (``session: PATH``)."""
+    import multiprocessing
+    if multiprocessing.parent_process() is not None:
+        # the exact solver's child is spawned: it re-imports the main script, and one
+        # that calls main() unguarded would start a second monitor in every child
+        print("foldwing_monitor: main() called in a multiprocessing child; a script that "
+              "starts the monitor needs `if __name__ == \"__main__\":`", file=sys.stderr,
+              flush=True)
+        return 2
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     sys.setswitchinterval(2e-4)                # an input waits at most this for the GIL
     if hasattr(signal, "SIGXFSZ"):             # file-size limit: EFBIG instead of death

@@ -331,3 +331,28 @@ def test_bad_parameter_at_start_up(setup, arg, words):
     assert len(line) == 1, out
     for w in words:
         assert w in line[0], line[0]
+
+
+def test_main_refuses_to_run_in_a_multiprocessing_child(setup, tmp_path):
+    """The exact solver's child is spawned and re-imports the main script: a launcher
+    that calls main() without a __main__ guard must not start a second monitor there.
+    main() in a multiprocessing child returns 2 at once, saying why."""
+    script = tmp_path / "launcher.py"
+    script.write_text(
+        "import multiprocessing as mp\n"
+        "from foldwing_ros.monitor import main\n"
+        "def child(q):\n"
+        "    q.put(main(['monitor']))\n"
+        "if __name__ == '__main__':\n"
+        "    ctx = mp.get_context('spawn')\n"
+        "    q = ctx.Queue()\n"
+        "    p = ctx.Process(target=child, args=(q,))\n"
+        "    p.start()\n"
+        "    try:\n"
+        "        print(q.get(timeout=20))\n"
+        "    finally:\n"
+        "        p.kill()\n")
+    r = subprocess.run([sys.executable, str(script)], env=setup["env"], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == "2", r.stdout + r.stderr
+    assert "needs `if __name__ == \"__main__\":`" in r.stderr
