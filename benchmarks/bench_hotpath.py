@@ -57,7 +57,7 @@ def measure(n: int, gaps=(0.0, 0.01)) -> dict:
     params = dict(flat(doc))
     rclpy.init()
     node = FlutterMonitor(parameter_overrides=[Parameter(k, value=v) for k, v in params.items()
-                                               if k != "topics" and v != ""])
+                                               if v != ""])      # "" = the default
     try:
         t_end = time.monotonic() + 120
         while node.logic.envelope is None and time.monotonic() < t_end:

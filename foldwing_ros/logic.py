@@ -181,7 +181,7 @@ class Status:
     damping_mode: int = -1
     # (envelope, ψ, U) of mode_freq/mode_zeta, computed on first use: the input path
     # publishes only their minimum, and arrays cost it 100+ µs with cold caches
-    modes_at: Optional[tuple] = field(default=None, repr=False, compare=False)
+    modes_from: Optional[tuple] = field(default=None, repr=False, compare=False)
     exact_damping_margin: float = math.nan
     exact_critical_speed: float = math.nan
     exact_age: float = math.nan
@@ -201,9 +201,9 @@ class Status:
 
     @functools.cached_property
     def _modes(self) -> tuple:
-        if self.modes_at is None:
+        if self.modes_from is None:
             return np.zeros(0), np.zeros(0)
-        env, psi, U = self.modes_at
+        env, psi, U = self.modes_from
         zeta, freq, _ = env.modes_at(psi, U, with_eta=False)
         return zeta, freq
 
@@ -415,7 +415,7 @@ class MonitorLogic:
             st.divergence_speed = c.divergence_speed
             st.critical_speed, st.critical_kind, st.critical_mode = crit, c.kind, c.mode
             st.speed_margin, st.damping_margin, st.damping_mode = margin, z, k
-            st.modes_at = (env, psi, U)
+            st.modes_from = (env, psi, U)
             # the exact core's view of (nearly) this state: it can only make things stricter
             z_used, m_used = z, margin
             ex = self.exact
