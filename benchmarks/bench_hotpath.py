@@ -40,24 +40,11 @@ ROOT = os.path.dirname(HERE)
 def measure(n: int, gaps=(0.0, 0.01)) -> dict:
     """Runs in the process of one tree (PYTHONPATH first): µs per input round."""
     import rclpy
-    from rclpy.parameter import Parameter
     from std_msgs.msg import Float64
-    import yaml
     from foldwing_ros.monitor import FlutterMonitor
 
-    with open(os.path.join(ROOT, "config", "monitor.yaml")) as f:
-        doc = yaml.safe_load(f)["foldwing_monitor"]["ros__parameters"]
-
-    def flat(d, pre=""):
-        for k, v in d.items():
-            if isinstance(v, dict):
-                yield from flat(v, pre + k + ".")
-            else:
-                yield pre + k, v
-    params = dict(flat(doc))
     rclpy.init()
-    node = FlutterMonitor(parameter_overrides=[Parameter(k, value=v) for k, v in params.items()
-                                               if v != ""])      # "" = the default
+    node = FlutterMonitor()        # the defaults = config/monitor.yaml (test_ros_package)
     try:
         t_end = time.monotonic() + 120
         while node.logic.envelope is None and time.monotonic() < t_end:

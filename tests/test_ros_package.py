@@ -131,3 +131,21 @@ def test_python_m_monitor_sigterm(tmp_path, cache):
     assert f"session: {f}" in text
     from foldwing_ros.mcap_tools import is_complete
     assert is_complete(str(f))
+
+
+def test_shipped_parameter_file_is_the_defaults():
+    """config/monitor.yaml says it holds the defaults: every parameter of the node is in
+    it, with the node's default value (so a node started without it behaves the same)."""
+    import yaml
+    from foldwing_ros.monitor import PARAMETERS
+    with open(os.path.join(REPO, "config", "monitor.yaml")) as f:
+        doc = yaml.safe_load(f)["foldwing_monitor"]["ros__parameters"]
+
+    def flat(d, pre=""):
+        for k, v in d.items():
+            if isinstance(v, dict):
+                yield from flat(v, pre + k + ".")
+            else:
+                yield pre + k, v
+    shipped = dict(flat(doc))
+    assert shipped == {name: spec[0] for name, spec in PARAMETERS.items()}
