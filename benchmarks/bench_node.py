@@ -247,6 +247,12 @@ class Bench:
                "node_ms": [float(d1.get(f"input_latency_ms.{k}", "nan"))
                            for k in ("p50", "p99", "max")],
                "node_samples": int(d1.get("input_latency_samples", 0)),
+               # its two shares: DDS delivery (source → reception in the node) and the
+               # node's own (reception → published)
+               "delivery_ms": [float(d1.get(f"input_delivery_ms.{k}", "nan"))
+                               for k in ("p50", "p99")],
+               "in_node_ms": [float(d1.get(f"input_in_node_ms.{k}", "nan"))
+                              for k in ("p50", "p99")],
                "e2e_ms": pct(lat), "e2e_samples": len(lat),
                "age_s_max": max(ages) if ages else math.nan,
                "age_s_last": ages[-1] if ages else math.nan,
@@ -300,7 +306,8 @@ class Bench:
             out = relay.communicate(timeout=30)[0]
         r = json.loads(out.strip().splitlines()[-1])
         return {"sent": res["sent"], "inputs": r["inputs"], "ms": r["ms"] or [math.nan] * 3,
-                "steal_percent": steal}
+                "delivery_ms": r.get("delivery_ms") or [math.nan] * 2,
+                "in_node_ms": r.get("in_node_ms") or [math.nan] * 2, "steal_percent": steal}
 
     def run(self):
         a = self.args
@@ -378,6 +385,10 @@ def table(r: dict) -> str:
             rows.append((f"{ph['rate_hz']:g} Hz ({q}): input -> margin published, in node",
                          "(for reference)",
                          f"p50 {f(n[0])} / p99 {f(n[1])} / max {f(n[2])} ms", None))
+        dv, nn = ph.get("delivery_ms", [math.nan] * 2), ph.get("in_node_ms", [math.nan] * 2)
+        rows.append((f"{ph['rate_hz']:g} Hz ({q}): of it, DDS delivery | in the node",
+                     "(for reference)", f"p50 {f(dv[0])} | {f(nn[0])}, p99 {f(dv[1])} | "
+                     f"{f(nn[1])} ms", None))
         rows.append((f"{ph['rate_hz']:g} Hz ({q}): node CPU time per input", "(for reference)",
                      f"{f(ph.get('cpu_ms_per_input'), '.3f')} ms", None))
     fl = r.get("floor")
@@ -386,6 +397,9 @@ def table(r: dict) -> str:
         rows.append(("100 Hz: bare rclpy relay in the node's place (the floor)", "(for reference)",
                      f"p50 {f(m[0])} / p99 {f(m[1])} / max {f(m[2])} ms ({fl['inputs']} inputs; "
                      f"host steal {f(fl['steal_percent'], '.1f')} %)", None))
+        dv, nn = fl["delivery_ms"], fl["in_node_ms"]
+        rows.append(("100 Hz: the relay's, of it, DDS delivery | in the relay", "(for reference)",
+                     f"p50 {f(dv[0])} | {f(nn[0])}, p99 {f(dv[1])} | {f(nn[1])} ms", None))
     rb = r["rebuild"]
     if rb:
         c = rb["check_ms"]

@@ -43,11 +43,11 @@ def main() -> int:
     speed = [0.0]
 
     def on_fold(msg, info):
-        pending.append(info["source_timestamp"])
+        pending.append((info["source_timestamp"], info["received_timestamp"]))
 
     def on_air(msg, info):
         speed[0] = msg.data
-        pending.append(info["source_timestamp"])
+        pending.append((info["source_timestamp"], info["received_timestamp"]))
     subs = [node.create_subscription(Float64, "/fold_angle", on_fold, qos_profile_sensor_data),
             node.create_subscription(Float64, "/airspeed", on_air, qos_profile_sensor_data)]
     stop = threading.Event()
@@ -78,11 +78,14 @@ def main() -> int:
                 for p in pubs:
                     p.publish(Float64(data=m))
                 now = time.time_ns()
-                lat.extend(now - t for t in pending)
+                lat.extend((now - t, r - t) for t, r in pending)
                 pending.clear()
-    x = np.array(lat, dtype=float) * 1e-6
-    print(json.dumps({"inputs": len(x), "ms": [float(np.percentile(x, q)) for q in (50, 99, 100)]
-                      if len(x) else []}), flush=True)
+    x = np.array(lat, dtype=float).reshape(-1, 2) * 1e-6
+    def pct(v, qs=(50, 99, 100)):
+        return [float(np.percentile(v, q)) for q in qs] if len(v) else []
+    # total, and its shares as the monitor reports them: DDS delivery, and the relay's own
+    print(json.dumps({"inputs": len(x), "ms": pct(x[:, 0]), "delivery_ms": pct(x[:, 1], (50, 99)),
+                      "in_node_ms": pct(x[:, 0] - x[:, 1], (50, 99))}), flush=True)
     node.destroy_node()
     rclpy.shutdown()
     return 0

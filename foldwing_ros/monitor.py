@@ -236,6 +236,9 @@ class FlutterMonitor(Node):
         self._closing = False
         self._gaps: dict[str, SequenceGaps] = {}      # per input topic
         self._latency: collections.deque = collections.deque(maxlen=2000)   # ns
+        # of each of those: DDS source timestamp → reception in this process (the
+        # transport's share), or -1 if the message info has no reception time
+        self._delivery: collections.deque = collections.deque(maxlen=2000)  # ns
         self._pending: list = []             # message infos of inputs applied, not yet published
         self.defer_outputs = False           # set by MonitorRunner when its InputLoop flushes
         self.dropped: dict[str, int] = {}
@@ -661,9 +664,12 @@ class FlutterMonitor(Node):
         now = time.time_ns()                      # inputs written by DDS → margins published
         for info in self._pending:
             try:
-                self._latency.append(now - int(info["source_timestamp"]))
+                src = int(info["source_timestamp"])
+                rcv = int(info.get("received_timestamp") or 0)
             except (KeyError, TypeError, ValueError):
-                pass
+                continue
+            self._latency.append(now - src)
+            self._delivery.append(rcv - src if rcv > 0 else -1)
         self._pending.clear()
         if st.warning != self._last_warning:
             self._publish(self.pub_warning, Bool(data=st.warning), t)
@@ -734,17 +740,32 @@ class FlutterMonitor(Node):
 
     # ------------------------------------------------------------------ timer
     def _latency_values(self) -> dict:
-        """p50/p99/max (nearest rank) of the last 2000 input latencies, ms.  Computed
-        outside the lock (the inputs wait on it) with a partition, not a sort."""
-        lat = np.array(self._latency, dtype=np.int64)       # one C-level copy of the deque
-        if not len(lat):
+        """p50/p99/max (nearest rank) of the last 2000 input latencies, ms, and of their
+        two shares: DDS delivery (source timestamp → reception here) and the node's own
+        (reception → margins published).  The deques are copied under the lock (they
+        must stay aligned; 2 × 2000 ints, some µs) and the rest computed outside it (the
+        inputs wait on it), with partitions, not sorts."""
+        with self._lock:
+            lat, dlv = list(self._latency), list(self._delivery)
+        if not lat:
             return {}
-        k50, k99 = (len(lat) - 1) // 2, int(math.ceil(0.99 * len(lat))) - 1
-        part = np.partition(lat, (k50, k99))
-        return {"input_latency_ms.p50": f"{part[k50] * 1e-6:.3f}",
-                "input_latency_ms.p99": f"{part[k99] * 1e-6:.3f}",
-                "input_latency_ms.max": f"{lat.max() * 1e-6:.3f}",
-                "input_latency_samples": str(len(lat))}
+        lat, dlv = np.array(lat, dtype=np.int64), np.array(dlv, dtype=np.int64)
+        out: dict = {}
+
+        def put(name, x, with_max=False):
+            k50, k99 = (len(x) - 1) // 2, int(math.ceil(0.99 * len(x))) - 1
+            part = np.partition(x, (k50, k99))
+            out[f"{name}.p50"] = f"{part[k50] * 1e-6:.3f}"
+            out[f"{name}.p99"] = f"{part[k99] * 1e-6:.3f}"
+            if with_max:
+                out[f"{name}.max"] = f"{x.max() * 1e-6:.3f}"
+        put("input_latency_ms", lat, with_max=True)
+        out["input_latency_samples"] = str(len(lat))
+        known = dlv >= 0
+        if known.any():
+            put("input_delivery_ms", dlv[known])
+            put("input_in_node_ms", lat[known] - dlv[known])
+        return out
 
     def _recording_key(self) -> tuple:
         rec = self.recorder

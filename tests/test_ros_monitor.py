@@ -444,6 +444,39 @@ def test_inputs_taken_together_publish_once(node, probe):
     settle(probe, math.radians(30), 10.0, seconds=0.3)
 
 
+def test_latency_and_its_two_shares(node, probe):
+    """Each input's latency (DDS source timestamp → margins published) is split into its
+    delivery (source → reception in the node) and the node's own share, which add up to
+    it; an input without a reception time counts in the total only."""
+    from std_msgs.msg import Float64
+    probe.feed(None)
+    time.sleep(0.3)
+    with node._lock:
+        src = time.time_ns() - 3_000_000
+        node._on_fold(Float64(data=math.radians(30.0)),
+                      {"source_timestamp": src, "received_timestamp": src + 2_000_000})
+        node._on_airspeed(Float64(data=10.0), _no_seq(src))
+        t0 = time.time_ns()
+        node.flush_inputs()
+        t1 = time.time_ns()
+        lat, dlv = list(node._latency)[-2:], list(node._delivery)[-2:]
+    assert t0 - src <= lat[0] <= t1 - src and lat[1] == lat[0]
+    assert dlv == [2_000_000, -1]
+    settle(probe, math.radians(30), 10.0, seconds=1.2)      # real DDS inputs
+    with node._lock:
+        pairs = list(zip(node._latency, node._delivery))[-40:]
+    # reception lies between the source timestamp and the publish, for every input
+    assert all(0 < d < t for t, d in pairs), pairs
+    kv = probe.diag(": flutter")[2]
+    v = {k: float(kv[k]) for k in kv if k.startswith(("input_latency_ms", "input_delivery_ms",
+                                                       "input_in_node_ms"))}
+    assert set(v) == {"input_latency_ms.p50", "input_latency_ms.p99", "input_latency_ms.max",
+                      "input_delivery_ms.p50", "input_delivery_ms.p99",
+                      "input_in_node_ms.p50", "input_in_node_ms.p99"}
+    for share in ("input_delivery_ms", "input_in_node_ms"):
+        assert 0 < v[f"{share}.p50"] <= v[f"{share}.p99"] <= v["input_latency_ms.max"]
+
+
 def test_late_warning_never_overtakes_a_newer_one(node):
     """The timer publishes ~/flutter_warning and ~/predicted/* after releasing the lock:
     one evaluated before a newer input's must not go out after it."""
