@@ -7,7 +7,9 @@ It stands where the monitor stands (node ``foldwing_monitor``, the same input to
 QoS, the same wait-set loop that takes every subscription per round) and for each round
 of fold angle and airspeed publishes three Float64 on the monitor's margin topics,
 reliable, as the monitor does.  It measures what the monitor measures: DDS source
-timestamp → the three published.  On SIGINT it prints one JSON line of percentiles.
+timestamp → the three published, and its two shares as the monitor's diagnostics give
+them (source → DDS reception here, reception → published).  On SIGINT it prints one
+JSON line of percentiles.
 
 Whatever this costs on a machine, rclpy and Fast DDS cost the monitor too: the node's
 own share of its latency is the difference.
@@ -81,9 +83,10 @@ def main() -> int:
                 lat.extend((now - t, r - t) for t, r in pending)
                 pending.clear()
     x = np.array(lat, dtype=float).reshape(-1, 2) * 1e-6
+
     def pct(v, qs=(50, 99, 100)):
         return [float(np.percentile(v, q)) for q in qs] if len(v) else []
-    # total, and its shares as the monitor reports them: DDS delivery, and the relay's own
+    # the total, and its shares as the monitor reports them: DDS delivery, the relay's own
     print(json.dumps({"inputs": len(x), "ms": pct(x[:, 0]), "delivery_ms": pct(x[:, 1], (50, 99)),
                       "in_node_ms": pct(x[:, 0] - x[:, 1], (50, 99))}), flush=True)
     node.destroy_node()
