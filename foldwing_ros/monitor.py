@@ -9,7 +9,8 @@ executor callback:
   drives spawned worker processes, and handed over through a mailbox;
 * the exact refinement of the current state runs in a child process
   (:class:`foldwing_ros.worker.ExactWorker`);
-* recording is a bounded queue drained by the recorder's own thread.
+* recording is a bounded deque, drained and serialized every 20 ms by the recorder's
+  own thread (nothing on the input path wakes it);
 
 Threads: the input subscriptions are on a companion node (``foldwing_monitor_io``)
 spun by a lean wait-set loop (:class:`InputLoop`); this node's services, timer and
@@ -538,7 +539,7 @@ class FlutterMonitor(Node):
     def _record(self, topic: str, type_name: str, msg, t: int) -> None:
         rec = self.recorder
         if rec is not None and rec.active:
-            rec.write(topic, type_name, _cdr(msg), t)
+            rec.write(topic, type_name, msg, t)      # serialized on the recorder's thread
 
     def _publish(self, pub, msg, t: int, later: Optional[list] = None) -> None:
         """Record ``msg`` at ``t`` (in order, under the lock) and send it: now, or once
@@ -549,7 +550,7 @@ class FlutterMonitor(Node):
             later.append((pub, msg, t))
         rec = self.recorder
         if rec is not None and rec.active:
-            rec.write(pub.topic_name, T.TYPE_OF[type(msg)], _cdr(msg), t)
+            rec.write(pub.topic_name, T.TYPE_OF[type(msg)], msg, t)
 
     def _send(self, pub, msg, t: int) -> bool:
         """Publish ``msg``, stamped ``t``.  On a topic that both the input thread (under
@@ -593,7 +594,8 @@ class FlutterMonitor(Node):
         directory = os.path.expanduser(str(self._p("recording.directory")))
         try:
             path = session_filename(directory)
-            rec = Recorder(path, self._metadata(), float(self._p("recording.flush_period")))
+            rec = Recorder(path, self._metadata(), float(self._p("recording.flush_period")),
+                           serialize=_cdr)
         except OSError as exc:
             self.recording_error = f"recording not started: {exc}"
             self.get_logger().error(self.recording_error)

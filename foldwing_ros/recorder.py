@@ -1,10 +1,14 @@
 """Session recording to MCAP (profile ``ros2``, schemas ``ros2msg``, messages ``cdr``).
 
-The node hands already-serialized CDR bytes to :meth:`Recorder.write` (cheap,
-non-blocking: a bounded queue); one writer thread owns the file.  Chunks are
-small and closed, and the file flushed to the OS, at least every
-``flush_period`` seconds, so a crash or ``kill -9`` loses at most that much;
-``foldwing mcap recover`` turns such a cut file into a finished one.
+The node hands each message to :meth:`Recorder.write`: CDR bytes, or the message
+itself with a ``serialize`` function given to the recorder.  ``write`` only appends
+to a bounded deque, so it neither serializes nor wakes anything on the caller's
+thread: one writer thread owns the file and drains the deque every ``poll_period``.
+(Waking it on every message, and serializing there, cost the node's input path
+0.25 ms of CPU per input at 100 Hz: docs/performance.md, session 6.)  Chunks are
+small and closed, and the file flushed to the OS, at least every ``flush_period``
+seconds, so a crash or ``kill -9`` loses at most that much; ``foldwing mcap
+recover`` turns such a cut file into a finished one.
 
 Any OSError (directory missing or not writable, disk full, file-size limit,
 write error) stops the recording: the file keeps everything up to the last
@@ -13,20 +17,18 @@ monitoring.  Nothing here imports rclpy.
 """
 from __future__ import annotations
 
+import collections
 import datetime as _dt
 import os
-import queue
 import threading
 import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional
 
 from .msgdefs import schema_text
 
 __all__ = ["Recorder", "RecorderStats", "session_filename", "qos_yaml"]
 
-_STOP = object()
-_FLUSH = object()
 _MAGIC = b"\x89MCAP0\r\n"
 
 
@@ -97,7 +99,7 @@ def qos_yaml(reliable: bool, transient_local: bool, depth: int) -> str:
 @dataclass
 class RecorderStats:
     written: int = 0
-    dropped: int = 0          # queue full
+    dropped: int = 0          # queue full, or a message that could not be serialized
     bytes: int = 0
     chunks_flushed: int = 0
 
@@ -106,17 +108,26 @@ class Recorder:
     """One session file.  ``write`` from any thread; ``close`` finishes the file.
 
     ``metadata`` (name → {str: str}) is written as MCAP metadata records at the
-    start.  ``channels`` maps topic → (type name, offered-QoS YAML or "").
+    start.  Channels are registered at their first message; ``set_qos`` gives a
+    topic's offered-QoS YAML before that.  ``serialize`` turns what ``write`` was
+    given into CDR bytes, on the writer thread (bytes are written as they are).
+    A message must not be changed once written.
     """
 
     def __init__(self, path: str, metadata: dict, flush_period: float = 0.5,
-                 chunk_size: int = 64 * 1024, queue_size: int = 200_000):
+                 chunk_size: int = 64 * 1024, queue_size: int = 200_000,
+                 serialize: Optional[Callable[[object], bytes]] = None,
+                 poll_period: float = 0.02):
         self.path = path
         self.flush_period = float(flush_period)
+        self.poll_period = min(float(poll_period), self.flush_period)
         self.stats = RecorderStats()
         self.error: Optional[str] = None
         self.closed = False
-        self._q: queue.Queue = queue.Queue(maxsize=queue_size)
+        self._serialize = serialize
+        self._q: collections.deque = collections.deque()
+        self._cap = int(queue_size)
+        self._stop = threading.Event()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._qos: dict[str, str] = {}
@@ -139,6 +150,7 @@ class Recorder:
             self._f.close()
             raise
         self._good = self._f.tell()            # end of the last complete record on disk
+        self._seq: dict[int, int] = {}
         self._thread = threading.Thread(target=self._run, name="foldwing-recorder", daemon=True)
         self._thread.start()
 
@@ -146,18 +158,19 @@ class Recorder:
     def set_qos(self, topic: str, qos: str) -> None:
         self._qos[topic] = qos
 
-    def write(self, topic: str, type_name: str, data: bytes, log_time: int,
+    def write(self, topic: str, type_name: str, data, log_time: int,
               publish_time: Optional[int] = None) -> bool:
-        """Queue one message; False if not recording (closed, failed or queue full)."""
+        """Queue one message (CDR bytes, or a message for ``serialize``); False if not
+        recording (closed, failed or queue full)."""
         if self.closed or self.error is not None:
             return False
-        try:
-            self._q.put_nowait((topic, type_name, data, log_time,
-                                log_time if publish_time is None else publish_time))
-            return True
-        except queue.Full:
+        if len(self._q) >= self._cap:
             self.stats.dropped += 1
             return False
+        # deque.append is atomic under the GIL and wakes no thread
+        self._q.append((topic, type_name, data, log_time,
+                        log_time if publish_time is None else publish_time))
+        return True
 
     @property
     def active(self) -> bool:
@@ -168,10 +181,7 @@ class Recorder:
         if self.closed:
             return
         self.closed = True
-        try:
-            self._q.put(_STOP, timeout=timeout)
-        except queue.Full:                              # pragma: no cover
-            pass
+        self._stop.set()
         self._thread.join(timeout)
 
     # ---- writer thread
@@ -215,30 +225,16 @@ class Recorder:
 
     def _run(self) -> None:
         next_flush = time.monotonic() + self.flush_period
-        seq: dict[int, int] = {}
         pending = False
         while True:
-            timeout = max(0.0, next_flush - time.monotonic())
+            stop = self._stop.wait(max(0.0, min(self.poll_period, next_flush - time.monotonic())))
             try:
-                item = self._q.get(timeout=timeout)
-            except queue.Empty:
-                item = _FLUSH
-            try:
-                if item is _STOP:
-                    self._drain(seq)
+                pending = self._drain() or pending
+                if stop:
                     self._w.finish()
                     self._good = self._f.tell()
                     self._f.close()
                     return
-                if item is not _FLUSH:
-                    topic, type_name, data, log_time, pub_time = item
-                    cid = self._channel(topic, type_name)
-                    seq[cid] = seq.get(cid, 0) + 1
-                    self._w.add_message(cid, log_time, data, pub_time, seq[cid])
-                    self._good = self._f.tell()    # a chunk is written whole or raises
-                    self.stats.written += 1
-                    self.stats.bytes += len(data)
-                    pending = True
                 if time.monotonic() >= next_flush:
                     if pending:
                         self._flush()
@@ -248,16 +244,22 @@ class Recorder:
                 self._fail(exc)
                 return
 
-    def _drain(self, seq) -> None:
-        while True:
-            try:
-                item = self._q.get_nowait()
-            except queue.Empty:
-                return
-            if item is _STOP or item is _FLUSH:
-                continue
-            topic, type_name, data, log_time, pub_time = item
+    def _drain(self) -> bool:
+        """Write every queued message; True if any was written."""
+        wrote = False
+        while self._q:
+            topic, type_name, data, log_time, pub_time = self._q.popleft()
+            if not isinstance(data, (bytes, bytearray, memoryview)):
+                try:
+                    data = self._serialize(data)
+                except Exception:                       # a message we cannot encode: counted
+                    self.stats.dropped += 1
+                    continue
             cid = self._channel(topic, type_name)
-            seq[cid] = seq.get(cid, 0) + 1
-            self._w.add_message(cid, log_time, data, pub_time, seq[cid])
+            self._seq[cid] = self._seq.get(cid, 0) + 1
+            self._w.add_message(cid, log_time, data, pub_time, self._seq[cid])
+            self._good = self._f.tell()                 # a chunk is written whole or raises
             self.stats.written += 1
+            self.stats.bytes += len(data)
+            wrote = True
+        return wrote

@@ -426,6 +426,29 @@ def test_recorder_and_recover(tmp_path):
         assert len(_ros2_messages(str(q))) == r.messages
 
 
+def test_recorder_serializes_on_its_own_thread(tmp_path):
+    """``write`` only queues: messages are serialized by the writer thread, in order,
+    and one that cannot be serialized is counted as dropped, not written."""
+    import threading
+    from foldwing_ros.mcap_tools import read_session
+    from foldwing_ros.recorder import Recorder
+    threads = []
+
+    def serialize(x):
+        threads.append(threading.current_thread().name)
+        return bytes([0, 1, 0, 0]) + np.float64(x).tobytes()     # ValueError for "bad"
+
+    p = tmp_path / "t.mcap"
+    rec = Recorder(str(p), {"foldwing": {}}, flush_period=0.05, serialize=serialize)
+    for i, x in enumerate([0.5, 1.5, "bad", 2.5]):
+        assert rec.write("/airspeed", "std_msgs/msg/Float64", x, 1_000 + i)
+    assert threads == [] or set(threads) == {"foldwing-recorder"}
+    rec.close()
+    assert set(threads) == {"foldwing-recorder"} and len(threads) == 4
+    assert (rec.stats.written, rec.stats.dropped) == (3, 1)
+    assert [m.msg.data for m in read_session(str(p))] == [0.5, 1.5, 2.5]
+
+
 def test_recorder_write_error_ends_file_cleanly(tmp_path):
     """A write error (here: file-size limit) stops the recording, and the file is
     cut back to its last complete record with a valid end."""
