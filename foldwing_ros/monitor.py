@@ -9,7 +9,7 @@ executor callback:
   drives spawned worker processes, and handed over through a mailbox;
 * the exact refinement of the current state runs in a child process
   (:class:`foldwing_ros.worker.ExactWorker`);
-* recording is a bounded deque, drained and serialized every 20 ms by the recorder's
+* recording is a bounded deque, drained and serialized every 0.1 s by the recorder's
   own thread (nothing on the input path wakes it);
 
 Threads: the input subscriptions are on a companion node (``foldwing_monitor_io``)
@@ -34,6 +34,7 @@ import json
 import math
 import os
 import signal
+import struct
 import sys
 import threading
 import time
@@ -191,8 +192,19 @@ _GRID_NAMES = (("fold_step_deg", "envelope.fold_step_deg"), ("u_max", "envelope.
                ("du", "envelope.speed_step"))
 
 
+_CDR_LE = b"\x00\x01\x00\x00"                 # encapsulation: plain CDR, little endian
+_pack_f64 = struct.Struct("<d").pack
+
+
 def _cdr(msg) -> bytes:
-    """CDR bytes of ``msg``, cut to its exact length (rclpy may append padding)."""
+    """CDR bytes of ``msg``, cut to its exact length (rclpy may append padding).
+    Float64 and Bool, nearly all of a recording, are packed here: rclpy's
+    ``serialize_message`` costs 11 µs a message warm and 0.2 ms cold."""
+    kind = type(msg)
+    if kind is Float64:
+        return _CDR_LE + _pack_f64(msg.data)
+    if kind is Bool:
+        return _CDR_LE + (b"\x01" if msg.data else b"\x00")
     return serialize_message(msg)[:cdr_size(msg)]
 
 

@@ -3,9 +3,9 @@
 The node hands each message to :meth:`Recorder.write`: CDR bytes, or the message
 itself with a ``serialize`` function given to the recorder.  ``write`` only appends
 to a bounded deque, so it neither serializes nor wakes anything on the caller's
-thread: one writer thread owns the file and drains the deque every ``poll_period``.
-(Waking it on every message, and serializing there, cost the node's input path
-0.25 ms of CPU per input at 100 Hz: docs/performance.md, session 6.)  Chunks are
+thread: one writer thread owns the file and drains the deque every ``poll_period``
+(0.1 s).  Waking it on every message, and serializing there, cost the node 0.25 ms
+of CPU per input at 100 Hz (docs/performance.md, session 6).  Chunks are
 small and closed, and the file flushed to the OS, at least every ``flush_period``
 seconds, so a crash or ``kill -9`` loses at most that much; ``foldwing mcap
 recover`` turns such a cut file into a finished one.
@@ -117,7 +117,7 @@ class Recorder:
     def __init__(self, path: str, metadata: dict, flush_period: float = 0.5,
                  chunk_size: int = 64 * 1024, queue_size: int = 200_000,
                  serialize: Optional[Callable[[object], bytes]] = None,
-                 poll_period: float = 0.02):
+                 poll_period: float = 0.1):
         self.path = path
         self.flush_period = float(flush_period)
         self.poll_period = min(float(poll_period), self.flush_period)

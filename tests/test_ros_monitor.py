@@ -502,3 +502,19 @@ def test_exact_child_runs_at_idle_priority(node, probe):
         proc = node.exact._proc
         return proc is not None and os.sched_getscheduler(proc.pid) == os.SCHED_IDLE
     assert probe.wait_for(idle, 20, keep_publishing=(math.radians(30), 10.0))
+
+
+def test_cdr_fast_path_is_rclpy_bytes():
+    """The recorder's packed Float64 and Bool are byte for byte rclpy's serialization,
+    cut to the CDR length (the generic path), including NaN, ±inf and -0.0."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Bool, Float64
+    from foldwing_ros.monitor import _cdr
+    from foldwing_ros.msgdefs import cdr_size
+    values = [0.0, -0.0, 1.5, -2.25e-300, 1.7976931348623157e308, math.inf, -math.inf,
+              math.nan, 5e-324] + [random.uniform(-1e6, 1e6) for _ in range(50)]
+    msgs = [Float64(data=x) for x in values] + [Bool(data=True), Bool(data=False)]
+    for m in msgs:
+        ref = serialize_message(m)[:cdr_size(m)]
+        assert _cdr(m) == ref, m
+    assert len(_cdr(Float64(data=1.0))) == 12 and len(_cdr(Bool(data=True))) == 5
