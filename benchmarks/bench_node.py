@@ -247,6 +247,11 @@ class Bench:
                "node_ms": [float(d1.get(f"input_latency_ms.{k}", "nan"))
                            for k in ("p50", "p99", "max")],
                "node_samples": int(d1.get("input_latency_samples", 0)),
+               # the whole phase (the node's counts since start-up): inputs timed, and of
+               # them over latency_budget_ms (2 ms unless -p changes it)
+               "timed": int(d1.get("input_latency_total", 0)) - int(d0.get("input_latency_total", 0)),
+               "over_budget": int(d1.get("input_latency_over_budget", 0))
+               - int(d0.get("input_latency_over_budget", 0)),
                # its two shares: DDS delivery (source → reception in the node) and the
                # node's own (reception → published)
                "delivery_ms": [float(d1.get(f"input_delivery_ms.{k}", "nan"))
@@ -359,11 +364,19 @@ def table(r: dict) -> str:
         n = ph["node_ms"]
         e = ph["e2e_ms"]
         if ph["rate_hz"] <= 100:
+            k = ph.get("timed", 0)
+            if k:           # nearest-rank p99 of k inputs <= 2 ms iff at most k - ceil(.99 k) over
+                allowed_over = k - math.ceil(0.99 * k)
+                rows.append((f"{ph['rate_hz']:g} Hz ({q}): input -> margin published, in node",
+                             "p99 <= 2 ms",
+                             f"whole phase: {ph['over_budget']} of {k} inputs over 2 ms "
+                             f"({f(100.0 * ph['over_budget'] / k)} %; p99 <= 2 ms iff <= "
+                             f"{allowed_over}); host steal {f(ph.get('steal_percent'), '.1f')} %",
+                             ph["over_budget"] <= allowed_over))
             rows.append((f"{ph['rate_hz']:g} Hz ({q}): input -> margin published, in node",
-                         "p99 <= 2 ms",
-                         f"p50 {f(n[0])} / p99 {f(n[1])} / max {f(n[2])} ms "
-                         f"({ph['node_samples']} inputs; host steal "
-                         f"{f(ph.get('steal_percent'), '.1f')} %)", n[1] <= 2.0))
+                         "(for reference)" if k else "p99 <= 2 ms",
+                         f"last {ph['node_samples']} inputs: p50 {f(n[0])} / p99 {f(n[1])} / "
+                         f"max {f(n[2])} ms", None if k else n[1] <= 2.0))
             rows.append((f"{ph['rate_hz']:g} Hz ({q}): input -> margin received, end to end",
                          "(for reference)",
                          f"p50 {f(e[0])} / p99 {f(e[1])} / max {f(e[2])} ms", None))

@@ -21,6 +21,7 @@ foldwing_monitor:
     diagnostics_rate: 2.0          # Hz: /diagnostics (and at once on a change of level)
     exact_rate: 20.0               # Hz: exact refinements of the current state (0 = off)
     log_period: 0.0                # s between status lines (0 = level changes only)
+    latency_budget_ms: 2.0         # /diagnostics counts the inputs slower than this
     recording:
       enabled: false
       directory: "."

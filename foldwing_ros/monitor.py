@@ -130,6 +130,8 @@ PARAMETERS = {
                    _frange(0.0, 1000.0), False),
     "log_period": (0.0, "s between one-line status logs (0 = only on level changes)",
                    _frange(0.0, 3600.0), False),
+    "latency_budget_ms": (2.0, "input -> margins published budget, ms: /diagnostics counts the "
+                               "inputs over it since start-up", _frange(0.01, 1000.0), False),
     "recording.enabled": (False, "record the session to MCAP", None, False),
     "recording.directory": (".", "directory of foldwing_<UTC>.mcap session files", None, False),
     "recording.flush_period": (0.5, "s between chunk flushes (at most this much is lost on a "
@@ -252,6 +254,11 @@ class FlutterMonitor(Node):
         # of each of those: DDS source timestamp → reception in this process (the
         # transport's share), or -1 if the message info has no reception time
         self._delivery: collections.deque = collections.deque(maxlen=2000)  # ns
+        # since start-up: inputs timed, and of them over latency_budget_ms (a whole
+        # run's tail, which the last 2000 cannot give)
+        self._lat_total = 0
+        self._lat_over = 0
+        self._budget_ns = int(round(float(self._p("latency_budget_ms")) * 1e6))
         self._pending: list = []             # message infos of inputs applied, not yet published
         self.defer_outputs = False           # set by MonitorRunner when its InputLoop flushes
         self.dropped: dict[str, int] = {}
@@ -424,6 +431,8 @@ class FlutterMonitor(Node):
             self.destroy_timer(self._timer)
             self._timer = self.create_timer(1.0 / self._p("publish_rate"), self._on_timer,
                                             callback_group=self._g_in)
+        if "latency_budget_ms" in names:
+            self._budget_ns = int(round(float(self._p("latency_budget_ms")) * 1e6))
         if "exact_rate" in names:
             r = self._p("exact_rate")
             self._exact_on = r > 0
@@ -684,6 +693,9 @@ class FlutterMonitor(Node):
                 continue
             self._latency.append(now - src)
             self._delivery.append(rcv - src if rcv > 0 else -1)
+            self._lat_total += 1
+            if now - src > self._budget_ns:
+                self._lat_over += 1
         self._pending.clear()
         if st.warning != self._last_warning:
             self._publish(self.pub_warning, Bool(data=st.warning), t)
@@ -756,15 +768,17 @@ class FlutterMonitor(Node):
     def _latency_values(self) -> dict:
         """p50/p99/max (nearest rank) of the last 2000 input latencies, ms, and of their
         two shares: DDS delivery (source timestamp → reception here) and the node's own
-        (reception → margins published).  The deques are copied under the lock (they
+        (reception → margins published); and the counts since start-up of inputs timed
+        and of those over ``latency_budget_ms``.  The deques are copied under the lock (they
         must stay aligned; 2 × 2000 ints, some µs) and the rest computed outside it (the
         inputs wait on it), with partitions, not sorts."""
         with self._lock:
             lat, dlv = list(self._latency), list(self._delivery)
+            out = {"input_latency_total": str(self._lat_total),
+                   "input_latency_over_budget": str(self._lat_over)}
         if not lat:
-            return {}
+            return out
         lat, dlv = np.array(lat, dtype=np.int64), np.array(dlv, dtype=np.int64)
-        out: dict = {}
 
         def put(name, x, with_max=False):
             k50, k99 = (len(x) - 1) // 2, int(math.ceil(0.99 * len(x))) - 1

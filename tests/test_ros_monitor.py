@@ -447,11 +447,16 @@ def test_inputs_taken_together_publish_once(node, probe):
 def test_latency_and_its_two_shares(node, probe):
     """Each input's latency (DDS source timestamp → margins published) is split into its
     delivery (source → reception in the node) and the node's own share, which add up to
-    it; an input without a reception time counts in the total only."""
+    it; an input without a reception time counts in the total only.  The counts since
+    start-up judge each input against latency_budget_ms as it was then."""
     from std_msgs.msg import Float64
     probe.feed(None)
     time.sleep(0.3)
+
+    def counts():
+        return node._lat_total, node._lat_over
     with node._lock:
+        n0 = counts()
         src = time.time_ns() - 3_000_000
         node._on_fold(Float64(data=math.radians(30.0)),
                       {"source_timestamp": src, "received_timestamp": src + 2_000_000})
@@ -462,6 +467,20 @@ def test_latency_and_its_two_shares(node, probe):
         lat, dlv = list(node._latency)[-2:], list(node._delivery)[-2:]
     assert t0 - src <= lat[0] <= t1 - src and lat[1] == lat[0]
     assert dlv == [2_000_000, -1]
+    assert counts() == (n0[0] + 2, n0[1] + 2)                # 3 ms > the 2 ms default
+    (ok, _), = probe.set_parameters({"latency_budget_ms": 1000.0})
+    assert ok
+    try:
+        with node._lock:
+            n1 = counts()
+            node._on_airspeed(Float64(data=10.0), _no_seq(time.time_ns() - 3_000_000))
+            node.flush_inputs()
+            assert counts() == (n1[0] + 1, n1[1])
+    finally:
+        (ok, _), = probe.set_parameters({"latency_budget_ms": 2.0})
+    assert ok
+    (ok, why), = probe.set_parameters({"latency_budget_ms": 0.0})
+    assert not ok and "latency_budget_ms" in why and "0.01" in why
     settle(probe, math.radians(30), 10.0, seconds=1.2)      # real DDS inputs
     with node._lock:
         pairs = list(zip(node._latency, node._delivery))[-40:]
@@ -475,6 +494,8 @@ def test_latency_and_its_two_shares(node, probe):
                       "input_in_node_ms.p50", "input_in_node_ms.p99"}
     for share in ("input_delivery_ms", "input_in_node_ms"):
         assert 0 < v[f"{share}.p50"] <= v[f"{share}.p99"] <= v["input_latency_ms.max"]
+    total, over = int(kv["input_latency_total"]), int(kv["input_latency_over_budget"])
+    assert total >= n0[0] + 3 and n0[1] + 2 <= over <= total
 
 
 def test_late_warning_never_overtakes_a_newer_one(node):
