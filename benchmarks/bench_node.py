@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The node targets of issue 5, measured against a real monitor process.
 
-    .venv/bin/python benchmarks/bench_node.py [--seconds 10] [--skip-rebuild] [--lean] [--floor]
+    .venv/bin/python benchmarks/bench_node.py [--seconds 60] [--skip-rebuild] [--lean] [--floor]
                                               [--json]
 
 (with the environment of ./scripts/test: AMENT_PREFIX_PATH, a ROS_DOMAIN_ID, loopback
@@ -14,7 +14,11 @@ default grid; the envelope must be in the cache, which ``./scripts/run`` fills),
 2. 100 Hz and 1 kHz input (``fold_angle`` and ``airspeed``, each at that rate, from a
    separate publisher process): latency input → published margin inside the node (DDS
    source timestamp → margins published, from the node's diagnostics) and end to end
-   (received by this process); inputs taken and dropped; the age of the input the node
+   (received by this process).  The 100 Hz p99 is judged over the whole phase, from the
+   node's count of inputs over ``latency_budget_ms`` (2 ms): with ``--seconds 60`` that
+   is 12000 inputs, and one pause of the VM no longer decides it alone (the node's own
+   percentiles cover its last 2000 inputs, 10 s).  Also inputs taken and dropped; the
+   age of the input the node
    last used, sampled by ``~/check`` (a growing queue would show as a growing age);
 3. ``~/check`` round trips while the envelope is rebuilt from the core (no cache);
 4. RSS of the node process (and of its exact-solver child, apart);
@@ -312,7 +316,8 @@ class Bench:
         r = json.loads(out.strip().splitlines()[-1])
         return {"sent": res["sent"], "inputs": r["inputs"], "ms": r["ms"] or [math.nan] * 3,
                 "delivery_ms": r.get("delivery_ms") or [math.nan] * 2,
-                "in_node_ms": r.get("in_node_ms") or [math.nan] * 2, "steal_percent": steal}
+                "in_node_ms": r.get("in_node_ms") or [math.nan] * 2, "steal_percent": steal,
+                "over_2ms": r.get("over_2ms")}
 
     def run(self):
         a = self.args
@@ -408,8 +413,9 @@ def table(r: dict) -> str:
     if fl:
         m = fl["ms"]
         rows.append(("100 Hz: bare rclpy relay in the node's place (the floor)", "(for reference)",
-                     f"p50 {f(m[0])} / p99 {f(m[1])} / max {f(m[2])} ms ({fl['inputs']} inputs; "
-                     f"host steal {f(fl['steal_percent'], '.1f')} %)", None))
+                     f"p50 {f(m[0])} / p99 {f(m[1])} / max {f(m[2])} ms ({fl['inputs']} inputs, "
+                     f"{fl.get('over_2ms')} over 2 ms; host steal "
+                     f"{f(fl['steal_percent'], '.1f')} %)", None))
         dv, nn = fl["delivery_ms"], fl["in_node_ms"]
         rows.append(("100 Hz: the relay's, of it, DDS delivery | in the relay", "(for reference)",
                      f"p50 {f(dv[0])} | {f(nn[0])}, p99 {f(dv[1])} | {f(nn[1])} ms", None))
@@ -444,7 +450,8 @@ def table(r: dict) -> str:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=10.0, help="length of each rate phase")
+    ap.add_argument("--seconds", type=float, default=60.0,
+                    help="length of each rate phase (60 s: 12000 inputs at 100 Hz)")
     ap.add_argument("--starts", type=int, default=3)
     ap.add_argument("--warmup", type=float, default=2.0,
                     help="s between this process's node coming up and the first start")

@@ -9,7 +9,7 @@ of fold angle and airspeed publishes three Float64 on the monitor's margin topic
 reliable, as the monitor does.  It measures what the monitor measures: DDS source
 timestamp → the three published, and its two shares as the monitor's diagnostics give
 them (source → DDS reception here, reception → published).  On SIGINT it prints one
-JSON line of percentiles.
+JSON line of percentiles, and of the count of inputs over 2 ms.
 
 Whatever this costs on a machine, rclpy and Fast DDS cost the monitor too: the node's
 own share of its latency is the difference.
@@ -87,8 +87,10 @@ def main() -> int:
     def pct(v, qs=(50, 99, 100)):
         return [float(np.percentile(v, q)) for q in qs] if len(v) else []
     # the total, and its shares as the monitor reports them: DDS delivery, the relay's own
+    # and how many took more than 2 ms, as the monitor counts them against its budget
     print(json.dumps({"inputs": len(x), "ms": pct(x[:, 0]), "delivery_ms": pct(x[:, 1], (50, 99)),
-                      "in_node_ms": pct(x[:, 0] - x[:, 1], (50, 99))}), flush=True)
+                      "in_node_ms": pct(x[:, 0] - x[:, 1], (50, 99)),
+                      "over_2ms": int((x[:, 0] > 2.0).sum())}), flush=True)
     node.destroy_node()
     rclpy.shutdown()
     return 0

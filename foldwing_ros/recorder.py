@@ -30,6 +30,7 @@ from .msgdefs import schema_text
 __all__ = ["Recorder", "RecorderStats", "session_filename", "qos_yaml"]
 
 _MAGIC = b"\x89MCAP0\r\n"
+_SLICE = 32                 # messages written per hold of the GIL (see Recorder._drain)
 
 
 class _File:
@@ -229,7 +230,7 @@ class Recorder:
         while True:
             stop = self._stop.wait(max(0.0, min(self.poll_period, next_flush - time.monotonic())))
             try:
-                pending = self._drain() or pending
+                pending = self._drain(pace=not stop) or pending
                 if stop:
                     self._w.finish()
                     self._good = self._f.tell()
@@ -244,10 +245,19 @@ class Recorder:
                 self._fail(exc)
                 return
 
-    def _drain(self) -> bool:
-        """Write every queued message; True if any was written."""
+    def _drain(self, pace: bool = True) -> bool:
+        """Write every queued message; True if any was written.  With ``pace`` it sleeps
+        1 ms between slices of ``_SLICE`` messages, so that it holds the GIL for about
+        0.1 ms at a time: a thread that waits for the GIL gets it only after the switch
+        interval, and would then share it with this one while it runs (at 1 kHz of
+        input, 0.1 s of recording is about 500 messages, 2-3 ms of Python).  The last
+        drain, at close, does not pace, and writes until the deque is empty."""
         wrote = False
-        while self._q:
+        todo, n = len(self._q), 0       # paced, only what is queued now: no flush is put off
+        while self._q and (n < todo or not pace):
+            if pace and n and n % _SLICE == 0:
+                time.sleep(0.001)
+            n += 1
             topic, type_name, data, log_time, pub_time = self._q.popleft()
             if not isinstance(data, (bytes, bytearray, memoryview)):
                 try:
