@@ -4,8 +4,9 @@ The node hands each message to :meth:`Recorder.write`: CDR bytes, or the message
 itself with a ``serialize`` function given to the recorder.  ``write`` only appends
 to a bounded deque, so it neither serializes nor wakes anything on the caller's
 thread: one writer thread owns the file and drains the deque every ``poll_period``
-(0.1 s).  Waking it on every message, and serializing there, cost the node 0.25 ms
-of CPU per input at 100 Hz (docs/performance.md, session 6).  Chunks are
+(0.1 s).  Serializing on the caller's thread, and waking the writer for every
+message, had cost the node 0.25 ms of CPU per input at 100 Hz (docs/performance.md,
+session 6).  Chunks are
 small and closed, and the file flushed to the OS, at least every ``flush_period``
 seconds, so a crash or ``kill -9`` loses at most that much; ``foldwing mcap
 recover`` turns such a cut file into a finished one.
