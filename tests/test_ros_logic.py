@@ -442,7 +442,6 @@ def test_recorder_serializes_on_its_own_thread(tmp_path):
     rec = Recorder(str(p), {"foldwing": {}}, flush_period=0.05, serialize=serialize)
     for i, x in enumerate([0.5, 1.5, "bad", 2.5]):
         assert rec.write("/airspeed", "std_msgs/msg/Float64", x, 1_000 + i)
-    assert threads == [] or set(threads) == {"foldwing-recorder"}
     rec.close()
     assert set(threads) == {"foldwing-recorder"} and len(threads) == 4
     assert (rec.stats.written, rec.stats.dropped) == (3, 1)
