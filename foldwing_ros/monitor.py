@@ -258,7 +258,7 @@ class FlutterMonitor(Node):
         # run's tail, which the last 2000 cannot give)
         self._lat_total = 0
         self._lat_over = 0
-        self._budget_ns = int(round(float(self._p("latency_budget_ms")) * 1e6))
+        self._budget_ns = self._latency_budget_ns()
         self._pending: list = []             # message infos of inputs applied, not yet published
         self.defer_outputs = False           # set by MonitorRunner when its InputLoop flushes
         self.dropped: dict[str, int] = {}
@@ -432,7 +432,7 @@ class FlutterMonitor(Node):
             self._timer = self.create_timer(1.0 / self._p("publish_rate"), self._on_timer,
                                             callback_group=self._g_in)
         if "latency_budget_ms" in names:
-            self._budget_ns = int(round(float(self._p("latency_budget_ms")) * 1e6))
+            self._budget_ns = self._latency_budget_ns()
         if "exact_rate" in names:
             r = self._p("exact_rate")
             self._exact_on = r > 0
@@ -557,6 +557,9 @@ class FlutterMonitor(Node):
             self._last_t = t
             return t
 
+    def _latency_budget_ns(self) -> int:
+        return int(round(float(self._p("latency_budget_ms")) * 1e6))
+
     def _record(self, topic: str, type_name: str, msg, t: int) -> None:
         rec = self.recorder
         if rec is not None and rec.active:
@@ -569,9 +572,7 @@ class FlutterMonitor(Node):
             self._send(pub, msg, t)
         else:
             later.append((pub, msg, t))
-        rec = self.recorder
-        if rec is not None and rec.active:
-            rec.write(pub.topic_name, T.TYPE_OF[type(msg)], msg, t)
+        self._record(pub.topic_name, T.TYPE_OF[type(msg)], msg, t)
 
     def _send(self, pub, msg, t: int) -> bool:
         """Publish ``msg``, stamped ``t``.  On a topic that both the input thread (under
@@ -691,10 +692,11 @@ class FlutterMonitor(Node):
                 rcv = int(info.get("received_timestamp") or 0)
             except (KeyError, TypeError, ValueError):
                 continue
-            self._latency.append(now - src)
+            lat = now - src
+            self._latency.append(lat)
             self._delivery.append(rcv - src if rcv > 0 else -1)
             self._lat_total += 1
-            if now - src > self._budget_ns:
+            if lat > self._budget_ns:
                 self._lat_over += 1
         self._pending.clear()
         if st.warning != self._last_warning:
