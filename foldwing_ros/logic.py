@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
@@ -24,7 +25,7 @@ from .envelope import NEUTRAL, Envelope, ExactFlutter, ExactState
 
 __all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "Settings", "InputState",
            "Prediction", "Status", "MonitorLogic", "classify_fold_angle", "classify_airspeed",
-           "INVALID_KINDS", "SequenceGaps", "snapshot", "restore"]
+           "INVALID_KINDS", "SequenceGaps", "snapshot", "restore", "Mailbox", "human"]
 
 # diagnostic_msgs/DiagnosticStatus levels (bytes 0, 1, 2, 3)
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -35,6 +36,17 @@ FOLD_MAX = math.pi / 2
 #: an exact result applies to the current state when this close (rad, m/s)
 EXACT_PSI_TOL = 1e-3
 EXACT_SPEED_TOL = 0.05
+
+
+def human(x, decimals: int = 3) -> str:
+    """``x`` for a person: fixed ``decimals`` when |x| is in [1e-3, 1e6), else 4
+    significant digits in exponent form (1e300 m/s reads ``1e+300``, not 301 digits)."""
+    x = float(x)
+    if not math.isfinite(x):
+        return str(x)                                   # nan, inf, -inf
+    if x != 0.0 and not (1e-3 <= abs(x) < 1e6):
+        return f"{x:.4g}"
+    return f"{x:.{decimals}f}"
 
 
 def classify_fold_angle(x: float) -> Optional[str]:
@@ -268,8 +280,41 @@ class _Latch:
         return on
 
 
+class Mailbox:
+    """Hand-over of generation-tagged results from worker threads to the thread that
+    installs them: it keeps the newest generation put, so a late result of an older
+    request never displaces a newer one (the newer one would be lost: rebuilding
+    for ever).  Thread-safe."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._item: Optional[tuple] = None          # (gen, payload)
+
+    def put(self, gen: int, payload) -> bool:
+        """Leave ``payload`` of request ``gen``; False (dropped) if a newer one waits."""
+        with self._lock:
+            if self._item is not None and self._item[0] > gen:
+                return False
+            self._item = (gen, payload)
+            return True
+
+    def take(self) -> Optional[tuple]:
+        """(gen, payload) or None; empties the box."""
+        with self._lock:
+            item, self._item = self._item, None
+            return item
+
+
 class MonitorLogic:
-    """State machine of the monitor.  Not thread-safe: call from one thread."""
+    """State machine of the monitor.  Not thread-safe: call from one thread.
+
+    The envelope follows requests (:meth:`request_envelope`, one per configuration
+    asked for, numbered by generation): only the result of the latest request is
+    installed (:meth:`install_envelope`), and while the installed envelope is not the
+    one requested the level is at least WARN (ERROR if the requested one failed), with
+    a reason naming both.  Invariant: ``level == OK`` ⇒ the active envelope's key is
+    the key of the latest requested configuration.
+    """
 
     def __init__(self, settings: Optional[Settings] = None, fold_joint: str = "fold"):
         self.settings = settings or Settings()
@@ -280,8 +325,12 @@ class MonitorLogic:
         self.command = InputState("fold_angle_command")
         self.joints = InputState("joint_states")
         self.envelope: Optional[Envelope] = None
+        self.envelope_label = ""               # what it was built for, in words
         self.envelope_state = "building"       # building | ready | error: … | rebuilding
         self.envelope_stale = False            # serving an envelope for other wing/model
+        self.requested_key = ""                # key of the latest requested configuration
+        self.requested_label = ""
+        self.generation = 0                    # of the latest request
         self.exact: Optional[ExactState] = None
         self.exact_t: Optional[int] = None
         self.exact_flutter: Optional[ExactFlutter] = None
@@ -292,10 +341,49 @@ class MonitorLogic:
 
     # ---- configuration
     def set_envelope(self, env: Optional[Envelope], state: str = "ready", stale: bool = False):
+        """Install ``env`` as requested and current (replay, tests); the node goes
+        through :meth:`request_envelope` and :meth:`install_envelope`."""
         old = self.envelope
         if (env is None) != (old is None) or (env is not None and env.key != old.key):
             self.exact = self.exact_flutter = None        # results of another envelope
         self.envelope, self.envelope_state, self.envelope_stale = env, state, stale
+        self.requested_key = env.key if env is not None else ""
+
+    def request_envelope(self, key: str, label: str = "") -> int:
+        """A configuration with envelope ``key`` is now wanted; returns the request's
+        generation.  The envelope serving (if any) keeps serving, flagged unless it
+        is already that one."""
+        self.generation += 1
+        self.requested_key, self.requested_label = key, label
+        if self.envelope is None:
+            self.envelope_state, self.envelope_stale = "building", False
+        elif self.envelope.key != key:
+            self.envelope_state, self.envelope_stale = "rebuilding", True
+        else:
+            self.envelope_state, self.envelope_stale = "ready", False
+        return self.generation
+
+    def install_envelope(self, env: Envelope, gen: int, label: str = "") -> bool:
+        """Install the result of request ``gen``; refused (False, nothing changes)
+        unless it answers the latest request with the key requested."""
+        if gen != self.generation or env.key != self.requested_key:
+            return False
+        self.set_envelope(env, "ready", stale=False)
+        self.envelope_label = label
+        return True
+
+    def envelope_failed(self, gen: int, message: str) -> bool:
+        """Request ``gen`` failed with ``message`` (``error: …``); ignored (False)
+        if a newer request superseded it."""
+        if gen != self.generation:
+            return False
+        self.envelope_state = message
+        return True
+
+    def _serving_other(self) -> bool:
+        env = self.envelope
+        return env is not None and (self.envelope_stale or
+                                    bool(self.requested_key) and env.key != self.requested_key)
 
     # ---- inputs
     def on_fold_angle(self, x: float, t: int) -> bool:
@@ -465,9 +553,20 @@ class MonitorLogic:
                 warn = True
         elif commit:
             self._latch.on = True
-        if self.envelope_stale and env is not None:
-            reasons.append(f"envelope rebuilding ({self.envelope_state}); serving the previous one")
-            warn = True
+        if self._serving_other():
+            serving = env.key[:12] + (f" ({self.envelope_label})" if self.envelope_label else "")
+            wanted = (self.requested_key[:12] + (f" ({self.requested_label})"
+                                                 if self.requested_label else "")
+                      if self.requested_key and self.requested_key != env.key
+                      else "the requested one")
+            if self.envelope_state.startswith("error"):
+                reasons.append(f"envelope {wanted} failed ({self.envelope_state}); serving "
+                               f"the previous one, {serving}")
+                error = True
+            else:
+                reasons.append(f"envelope rebuilding ({self.envelope_state}): serving the "
+                               f"previous one, {serving}, while {wanted} is awaited")
+                warn = True
         st.level = STALE if stale else ERROR if error else WARN if warn else OK
         st.warning = st.level != OK
         st.prediction = self._predict(t, have, commit)

@@ -66,7 +66,8 @@ from . import topics as T
 from .envelope import (Envelope, EnvelopeBuild, ExactFlutter, ExactState, Grid,
                        default_cache_dir, envelope_key, load_cached, load_wing, save_cached,
                        wing_key)
-from .logic import ERROR, OK, WARN, MonitorLogic, SequenceGaps, Settings, Status, snapshot
+from .logic import (ERROR, OK, STALE, WARN, Mailbox, MonitorLogic, SequenceGaps, Settings,
+                    Status, human, snapshot)
 from .msgdefs import cdr_size
 from .recorder import Recorder, qos_yaml, session_filename
 from .worker import ExactWorker
@@ -265,12 +266,11 @@ class FlutterMonitor(Node):
         self.recorder: Optional[Recorder] = None
         self.recording_error = ""
         self.recorded_files: list[str] = []
-        self._mail_env: Optional[tuple] = None        # (env, wing spec) from the builder
+        self._mail_env = Mailbox()                    # gen, (env, info) from the builder
         self._mail_exact: list = []
         self._mail_lock = threading.Lock()
-        self._build: Optional[EnvelopeBuild] = None
-        self._build_gen = 0
-        self._build_spec = ""
+        self._build: Optional[EnvelopeBuild] = None   # the latest request's, while it runs
+        self._build_lock = threading.Lock()
         self._env_spec: Optional[dict] = None         # what the active envelope was built for
 
         # callback groups (they matter when this node is spun by a MultiThreadedExecutor):
@@ -450,86 +450,115 @@ class FlutterMonitor(Node):
         return Grid(float(self._p("envelope.fold_step_deg")), float(self._p("envelope.u_max")),
                     float(self._p("envelope.speed_step")), int(self._p("n_modes")))
 
+    def _envelope_label(self, spec: str, aero: str, grid: Grid) -> str:
+        return (f"{spec}, {aero}, ψ step {grid.fold_step_deg:g}°, U ≤ {grid.u_max:g} m/s "
+                f"step {grid.du:g}, {grid.n_modes} modes")
+
     def _start_envelope(self, reason: str) -> None:
-        """Load or build the envelope for the current parameters in a thread; the
-        current envelope (if any) keeps serving, flagged, until it is ready."""
+        """Request the envelope of the current parameters: loaded or built in a thread,
+        the current envelope (if any) keeps serving, flagged, until it is ready.
+
+        Each request has a generation (:meth:`MonitorLogic.request_envelope`); its
+        result is installed only if it answers the latest request, so an earlier
+        request that finishes later (a cached load after an uncached build was asked
+        for) is dropped, and never passes for the envelope now requested."""
         spec = self._p("wing")
         aero = self._p("aero_model")
         grid = self._grid()
         cache_dir = self._p("envelope.cache_dir") or default_cache_dir()
         use_cache = bool(self._p("envelope.use_cache"))
         workers = int(self._p("envelope.workers"))
-        if self._build is not None:
-            self._build.cancel()
-            self._build = None
-        self._build_gen += 1
-        gen = self._build_gen
+        label = self._envelope_label(spec, aero, grid)
+        try:            # the key now, so that the level compares against it from now on
+            wing = load_wing(spec)
+            key, _ = envelope_key(wing, aero, grid)
+        except ValueError as exc:                  # the wing file changed since validation
+            wing, key = None, f"unloadable:{spec}"
+            failure = " ".join(f"error: {exc}".split())
         with self._lock:
-            if self.logic.envelope is not None:
-                # a rebuild while an envelope serves: leave a core to the node, and
-                # yield to it at once (SCHED_IDLE), so inputs and ~/check keep their
-                # latency (a first build takes all cores at nice +10)
-                workers = max(1, min(workers, (os.cpu_count() or 2) - 1))
-                idle = True
-                self.logic.envelope_stale = True
-                self.logic.envelope_state = "rebuilding"
-            else:
-                idle = False
-                self.logic.envelope_state = "building"
+            gen = self.logic.request_envelope(key, label)
+            serving = self.logic.envelope is not None
+            if wing is None:
+                self.logic.envelope_failed(gen, failure)
             self._publish_config()
+        with self._build_lock:
+            old, self._build = self._build, None
+        if old is not None:
+            old.cancel()
+        if wing is None:
+            self.get_logger().error(f"envelope failed: {failure}")
+            return
+        if serving:
+            # a rebuild while an envelope serves: leave a core to the node, and
+            # yield to it at once (SCHED_IDLE), so inputs and ~/check keep their
+            # latency (a first build takes all cores at nice +10)
+            workers = max(1, min(workers, (os.cpu_count() or 2) - 1))
+
+        def current() -> bool:
+            return gen == self.logic.generation and not self._closing
 
         def run():
+            # Ctrl-C is for the main thread: the solver processes started from here
+            # inherit this mask, so a terminal's SIGINT to the process group does not
+            # kill them mid-import with a traceback (the node stops them itself)
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
             t0 = time.monotonic()
             try:
-                wing = load_wing(spec)
-                key, _ = envelope_key(wing, aero, grid)
                 env = load_cached(cache_dir, key) if use_cache else None
                 source = "cache"
                 if env is None:
-                    self.get_logger().info(
-                        f"building envelope {key[:12]} ({reason}): {len(grid.psi)} fold angles x "
-                        f"{len(grid.speeds)} speeds x {grid.n_modes} modes on {workers} processes")
-                    build = EnvelopeBuild(wing, aero, grid, workers, idle=idle)
-                    if gen != self._build_gen:
-                        build.cancel()
+                    if not current():
                         return
-                    self._build = build
-                    env = build.result()
+                    self.get_logger().info(
+                        f"envelope {key[:12]} being built ({reason}): {len(grid.psi)} fold "
+                        f"angles x {len(grid.speeds)} speeds x {grid.n_modes} modes on "
+                        f"{workers} processes")
+                    build = EnvelopeBuild(wing, aero, grid, workers, idle=serving)
+                    with self._build_lock:
+                        if not current():
+                            build.cancel()
+                            return
+                        self._build = build
+                    try:
+                        env = build.result()
+                    finally:
+                        with self._build_lock:
+                            if self._build is build:
+                                self._build = None
                     source = f"built in {env.build_seconds:.1f} s"
                     if use_cache:
                         try:
                             save_cached(cache_dir, env)
                         except OSError as exc:
                             self.get_logger().warning(f"envelope cache not written: {exc}")
-                if gen != self._build_gen:
-                    return
-                with self._mail_lock:
-                    self._mail_env = (env, {"wing": spec, "aero_model": aero, "source": source,
-                                            "seconds": time.monotonic() - t0})
+                if current():
+                    self._mail_env.put(gen, (env, {"wing": spec, "aero_model": aero,
+                                                   "source": source, "label": label,
+                                                   "seconds": time.monotonic() - t0}))
             except Exception as exc:                       # reported, never fatal
-                if gen != self._build_gen or self._closing:
+                if not current():
                     return
                 msg = " ".join(f"error: {type(exc).__name__}: {exc}".split())
                 self.get_logger().error(f"envelope failed: {msg}")
                 with self._lock:
-                    self.logic.envelope_state = msg
-                    self._publish_config()
+                    if self.logic.envelope_failed(gen, msg):
+                        self._publish_config()
         threading.Thread(target=run, name="foldwing-envelope", daemon=True).start()
 
     def _take_envelope(self) -> None:
-        with self._mail_lock:
-            mail, self._mail_env = self._mail_env, None
+        mail = self._mail_env.take()
         if mail is None:
-            b = self._build
+            with self._build_lock:
+                b = self._build
             if b is not None:
                 done, total = b.progress
                 st = self.logic.envelope_state
                 if st.startswith(("building", "rebuilding")):
                     self.logic.envelope_state = f"{st.split()[0]} {done}/{total}"
             return
-        env, info = mail
-        self._build = None
-        self.logic.set_envelope(env, "ready", stale=False)
+        gen, (env, info) = mail
+        if not self.logic.install_envelope(env, gen, info["label"]):
+            return                  # superseded by a newer request: its result comes later
         self._env_spec = info
         self.exact.set_envelope(env)
         self.get_logger().info(
@@ -894,7 +923,8 @@ class FlutterMonitor(Node):
              "envelope_key": env.key if env is not None else "",
              "envelope_doc": env.doc if env is not None else None,
              "envelope_state": self.logic.envelope_state,
-             "envelope_stale": self.logic.envelope_stale}
+             "envelope_stale": self.logic.envelope_stale,
+             "envelope_requested": self.logic.requested_key}
         if with_snapshot:
             d["snapshot"] = snapshot(self.logic)
         return d
@@ -1003,9 +1033,10 @@ class FlutterMonitor(Node):
         if self._closing:
             return
         self._closing = True
-        self._build_gen += 1
-        if self._build is not None:
-            self._build.cancel()
+        with self._build_lock:
+            build, self._build = self._build, None
+        if build is not None:
+            build.cancel()
         self.exact.stop()
         self._stop_recording()
 

@@ -471,3 +471,116 @@ def test_recorder_write_error_ends_file_cleanly(tmp_path):
     n = len(list(read_session(str(p))))
     assert 0 < n < 4000
     assert len(_ros2_messages(str(p))) == n     # readable as is
+
+
+# --------------------------------------------------------------------------- envelope requests
+def test_envelope_requests_never_let_an_older_envelope_pass_for_ok(env):
+    """Issue 14 item 1, as the node drives it (MonitorLogic + Mailbox): random sequences
+    of envelope-changing requests (cached: the result is in the mailbox before the next
+    step; uncached: pending), reloads, build completions and failures in any order, and
+    timer ticks that install what is in the mailbox.  After every step: OK implies the
+    active envelope is the latest requested one; an older one serving means at least
+    WARN (ERROR when the requested build failed) with a reason naming both; and once the
+    latest request's result has been delivered, a tick installs it (nothing stale
+    blocks it)."""
+    import copy
+    import hashlib
+    from hypothesis import HealthCheck, settings, strategies as hs
+    from hypothesis.stateful import (RuleBasedStateMachine, invariant, precondition, rule,
+                                     run_state_machine_as_test)
+    from foldwing_ros.logic import Mailbox
+
+    keys = [hashlib.sha256(f"config {i}".encode()).hexdigest() for i in range(4)]
+    envs = {}
+    for k in keys:
+        e = copy.copy(env)
+        e.key = k
+        envs[k] = e
+    psi, U = math.radians(30), 10.0            # OK with every one of them (same tables)
+
+    class Requests(RuleBasedStateMachine):
+        def __init__(self):
+            super().__init__()
+            self.logic = MonitorLogic()
+            self.box = Mailbox()
+            self.t = S
+            self.latest = None                 # (gen, key) of the latest request
+            self.pending = []                  # (gen, key) requested, not finished
+            self.delivered = False             # the latest request's result is in the box
+            self.failed = False                # the latest request failed
+
+        def _request(self, k, cached):
+            gen = self.logic.request_envelope(keys[k], f"config {k}")
+            self.latest, self.delivered, self.failed = (gen, keys[k]), False, False
+            if cached:                          # loaded before anyone looks: the race
+                self._deliver(gen, keys[k])
+            else:
+                self.pending.append((gen, keys[k]))
+
+        def _deliver(self, gen, key):
+            self.box.put(gen, (envs[key], key))
+            if (gen, key) == self.latest:
+                self.delivered = True
+
+        @rule(k=hs.integers(0, 3), cached=hs.booleans())
+        def request(self, k, cached):
+            self._request(k, cached)
+
+        @precondition(lambda self: self.latest is not None)
+        @rule(cached=hs.booleans())
+        def reload(self, cached):
+            self._request(keys.index(self.latest[1]), cached)
+
+        @precondition(lambda self: self.pending)
+        @rule(i=hs.integers(0, 100))
+        def finish(self, i):
+            self._deliver(*self.pending.pop(i % len(self.pending)))
+
+        @precondition(lambda self: self.pending)
+        @rule(i=hs.integers(0, 100))
+        def fail(self, i):
+            gen, key = self.pending.pop(i % len(self.pending))
+            if self.logic.envelope_failed(gen, "error: RuntimeError: boom"):
+                assert (gen, key) == self.latest
+                self.failed = True
+
+        @rule()
+        def tick(self):
+            before = self.logic.envelope
+            mail = self.box.take()
+            if mail is not None:
+                gen, (e, key) = mail
+                if self.logic.install_envelope(e, gen, key):
+                    assert (gen, key) == self.latest      # only the latest is installed
+            if self.delivered:
+                assert self.logic.envelope is envs[self.latest[1]]
+            elif self.logic.envelope is not before:
+                assert self.logic.envelope.key == self.latest[1]
+
+        @invariant()
+        def never_a_wrong_ok(self):
+            self.t += S // 100
+            self.logic.on_fold_angle(psi, self.t)
+            self.logic.on_airspeed(U, self.t)
+            st = self.logic.evaluate(self.t)
+            env_now = self.logic.envelope
+            if st.level == OK:
+                assert env_now is not None and env_now.key == self.latest[1], st.reason
+            if env_now is not None and self.latest is not None and env_now.key != self.latest[1]:
+                assert st.level >= WARN and not st.safe and st.warning
+                assert env_now.key[:12] in st.reason and self.latest[1][:12] in st.reason
+                assert st.level == (ERROR if self.failed else WARN), st.reason
+            if env_now is not None and env_now.key == self.latest[1]:
+                assert st.level == OK, st.reason          # the right one, a safe state
+
+    run_state_machine_as_test(Requests, settings=settings(
+        max_examples=300, stateful_step_count=30, deadline=None,
+        suppress_health_check=[HealthCheck.too_slow]))
+
+
+def test_mailbox_keeps_the_newest_generation():
+    from foldwing_ros.logic import Mailbox
+    box = Mailbox()
+    assert box.put(2, "b") and not box.put(1, "a")
+    assert box.take() == (2, "b") and box.take() is None
+    assert box.put(1, "a") and box.put(3, "c") and box.take() == (3, "c")

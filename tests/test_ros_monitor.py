@@ -301,6 +301,48 @@ def test_envelope_change_keeps_old_one_serving(node, probe):
                           and probe.check()[0], 30, keep_publishing=(math.radians(30), 10.0))
 
 
+def test_no_ok_from_a_superseded_envelope(node, probe, cache_dir):
+    """Issue 14 item 1, the reported race: aero_model steady (cached: loaded at once),
+    then 30 ms later quasi_steady (not cached: built).  ~/check is never OK with the
+    steady envelope while the quasi-steady one is awaited (WARN, naming both).  The
+    quasi-steady model calls this state unstable: once its envelope is in, ERROR."""
+    steady = E.build_envelope(presets.duke(), "steady", GRID, workers=2, cache_dir=cache_dir)
+    quasi_key, _ = E.envelope_key(presets.duke(), "quasi_steady", GRID)
+    assert E.load_cached(cache_dir, quasi_key) is None
+    state = (math.radians(30), 10.0)
+    settle(probe, *state)
+    assert probe.check()[0]
+    # the timer installs what the envelope thread delivers: at 1 Hz the steady envelope,
+    # loaded within the 30 ms, is still in the mailbox when quasi_steady is requested
+    (ok, why), = probe.set_parameters({"publish_rate": 1.0})
+    assert ok, why
+    try:
+        (ok, why), = probe.set_parameters({"aero_model": "steady"})
+        assert ok, why
+        time.sleep(0.03)
+        (ok, why), = probe.set_parameters({"aero_model": "quasi_steady"})
+        assert ok, why
+        seen = []
+        t_end = time.monotonic() + 120
+        while time.monotonic() < t_end:
+            ok, chk = probe.check()
+            seen.append((ok, chk))
+            if chk["envelope"] == quasi_key[:12]:
+                break
+            time.sleep(0.01)
+        assert chk["envelope"] == quasi_key[:12], seen[-1][1]["reason"]
+        assert not [c for k, c in seen if k], [c for k, c in seen if k][0]
+        assert chk["level"] == "ERROR" and "unstable" in chk["reason"]
+        waiting = [c for _, c in seen[:-1]]
+        assert len(waiting) > 10, "the quasi-steady build was not observed"
+        assert all(c["level"] == "WARN" and quasi_key[:12] in c["reason"] for c in waiting)
+        assert all(c["envelope"] != steady.key[:12] or steady.key[:12] in c["reason"]
+                   for c in waiting)
+    finally:
+        probe.set_parameters({"aero_model": "unsteady", "publish_rate": 20.0})   # cached
+        assert probe.wait_for(lambda: probe.check()[0], 30, keep_publishing=state)
+
+
 def test_reload_keeps_serving(node, probe):
     ok, msg = probe.reload()
     assert ok and "envelope" in msg
