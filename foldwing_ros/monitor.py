@@ -29,6 +29,7 @@ or ``python -m foldwing_ros.monitor``.
 from __future__ import annotations
 
 import collections
+import difflib
 import gc
 import json
 import math
@@ -168,6 +169,19 @@ def allowed(name: str) -> str:
     return text + (" (read-only: set it at start-up)" if ro else "")
 
 
+def unknown_parameter(name: str) -> str:
+    """The reason an unknown parameter is refused, with the nearest known name."""
+    near = difflib.get_close_matches(name, list(PARAMETERS), n=1, cutoff=0.6)
+    hint = f" (did you mean {near[0]!r}?)" if near else " (`ros2 param list` shows the known ones)"
+    return f"unknown parameter {short(name)!r}{hint}: this node does not declare it"
+
+
+def short(value, limit: int = 60) -> str:
+    """``value`` as text of at most ``limit`` characters (… marks a cut)."""
+    text = str(value)
+    return text if len(text) <= limit else text[:limit - 1] + "…"
+
+
 def check_parameter(name: str, value) -> Optional[str]:
     """None if ``value`` is a valid value of parameter ``name`` on its own (type and
     range), else the reason, naming the parameter and what it accepts.  The
@@ -233,6 +247,9 @@ class FlutterMonitor(Node):
     """The flutter monitor (node name ``foldwing_monitor``); see the module docstring."""
 
     def __init__(self, **kwargs):
+        # undeclared names reach _validate, which refuses them with a reason (rclpy's own
+        # refusal names no alternative); nothing undeclared is ever accepted
+        kwargs.setdefault("allow_undeclared_parameters", True)
         super().__init__("foldwing_monitor", **kwargs)
         # guards self.logic and orders the recording: every change of the logic and
         # the messages it causes are written under it, so a replay sees them in order
@@ -374,6 +391,10 @@ class FlutterMonitor(Node):
         res = self._validate([self.get_parameter(n) for n in PARAMETERS])
         if not res.successful:
             raise ValueError(res.reason)
+        # overrides (-p, --params-file) of names nobody declared: rclpy keeps them unused
+        for name in getattr(self, "_parameter_overrides", {}):
+            if not self.has_parameter(name):
+                raise ValueError(unknown_parameter(name))
 
     def _p(self, name: str):
         return self.get_parameter(name).value
@@ -388,6 +409,8 @@ class FlutterMonitor(Node):
         parameter and what it accepts (the old value is kept)."""
         new = {p.name: p.value for p in params}
         for name, value in new.items():
+            if name not in PARAMETERS and not self.has_parameter(name):
+                return SetParametersResult(successful=False, reason=unknown_parameter(name))
             why = check_parameter(name, value)
             if why:
                 return SetParametersResult(successful=False, reason=why)

@@ -317,7 +317,9 @@ def test_full_disk(setup):
     ("stale_timeout:=fast", ["stale_timeout", "wrong type", "[0.01, 3600]"]),
     ("n_modes:=99", ["n_modes", "[1, 12]"]),
     ("warn_speed_margin:=0.01", ["warn_speed_margin", "critical_speed_margin"]),
-    ("aero_model:=potential_flow", ["aero_model", "unsteady"])])
+    ("aero_model:=potential_flow", ["aero_model", "unsteady"]),
+    ("warn_speed_marign:=0.3", ["unknown parameter 'warn_speed_marign'",
+                                "did you mean 'warn_speed_margin'"])])
 def test_bad_parameter_at_start_up(setup, arg, words):
     """A bad parameter on the command line: one line naming it and what it accepts,
     exit status 2, no traceback."""

@@ -256,14 +256,19 @@ def test_parameters_validated(node, probe, tmp_path):
            ({"wing": str(bad_yaml)}, ["bad.yaml"]),
            ({"fold_joint": " "}, ["fold_joint", "empty"]),
            ({"recording.directory": ""}, ["recording.directory", "empty"]),
-           ({"topics.airspeed": "other"}, ["topics.airspeed", "read-only"])]
+           ({"topics.airspeed": "other"}, ["topics.airspeed", "read-only"]),
+           ({"warn_speed_marign": 0.3}, ["unknown parameter 'warn_speed_marign'",
+                                         "did you mean 'warn_speed_margin'"]),
+           ({"zzz": 1}, ["unknown parameter 'zzz'"])]
+    old_names = {n for n in node._parameters}
     for params, words in bad:
-        old = {k: node.get_parameter(k).value for k in params}
+        old = {k: node.get_parameter(k).value for k in params if k in old_names}
         results = probe.set_parameters(params)
         assert not any(ok for ok, _ in results), params
         reason = " ".join(r for _, r in results)
         for w in words:
             assert w in reason, (params, reason)
+        assert not any(node.has_parameter(k) for k in params if k not in old_names), params
         for k, v in old.items():
             assert node.get_parameter(k).value == v or (v != v and node.get_parameter(k).value
                                                          != node.get_parameter(k).value)
