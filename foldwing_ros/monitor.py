@@ -321,25 +321,31 @@ class FlutterMonitor(Node):
         self._shared_lock = threading.Lock()
 
         # The input subscriptions live on a companion node without parameter services
-        # ("foldwing_monitor_io", same namespace), spun by its own loop (InputLoop):
+        # ("<name>_io", same namespace), spun by its own loop (InputLoop):
         # rclpy rebuilds the wait set of every entity of a node per message,
         # and the ~15 service/timer entities of this node would cut the input rate it
         # can take by 4x (docs/ros.md).  Outputs are still published by this node.
-        # no ~/get_type_description service either: the input loop spins subscriptions only
+        # No ~/get_type_description service either: the input loop spins subscriptions
+        # only.  Its name derives from this node's, and it ignores the command line's
+        # arguments (a `-r __node:=NAME` would give both nodes NAME); the topic names are
+        # resolved here instead, with this node's remappings, so `-r airspeed:=…` works.
+        topic = {t: self._input_topic(t) for t in
+                 ("fold_angle", "airspeed", "fold_angle_command", "joint_states")}
         self.io = rclpy.create_node(
-            "foldwing_monitor_io", namespace=self.get_namespace(), context=self.context,
-            start_parameter_services=False, parameter_overrides=[
+            f"{self.get_name()}_io", namespace=self.get_namespace(), context=self.context,
+            use_global_arguments=False, start_parameter_services=False,
+            parameter_overrides=[
                 rclpy.parameter.Parameter("start_type_description_service", value=False)])
         sub = self.io.create_subscription
-        self.sub_fold = sub(Float64, p("topics.fold_angle"), self._on_fold,
+        self.sub_fold = sub(Float64, topic["fold_angle"], self._on_fold,
                             qos_profile_sensor_data, callback_group=self._g_io)
-        self.sub_air = sub(Float64, p("topics.airspeed"), self._on_airspeed,
+        self.sub_air = sub(Float64, topic["airspeed"], self._on_airspeed,
                            qos_profile_sensor_data, callback_group=self._g_io)
-        self.sub_cmd = sub(Float64, p("topics.fold_angle_command"), self._on_command,
+        self.sub_cmd = sub(Float64, topic["fold_angle_command"], self._on_command,
                            qos_profile_sensor_data, callback_group=self._g_io)
         self.sub_joints = None
-        if p("topics.joint_states"):
-            self.sub_joints = sub(JointState, p("topics.joint_states"), self._on_joints,
+        if topic["joint_states"]:
+            self.sub_joints = sub(JointState, topic["joint_states"], self._on_joints,
                                   qos_profile_sensor_data, callback_group=self._g_io)
 
         self.create_service(Trigger, "~/check", self._srv_check, callback_group=self._g_check)
@@ -366,6 +372,19 @@ class FlutterMonitor(Node):
                                              if self.sub_joints else ""))
 
     # ------------------------------------------------------------------ parameters
+    def _input_topic(self, name: str) -> str:
+        """The fully qualified, remapped name of input ``name`` (parameter
+        ``topics.<name>``; '' = off); ValueError naming the parameter if invalid."""
+        value = self._p(f"topics.{name}")
+        if name == "joint_states" and value == "":
+            return ""
+        try:
+            return self.resolve_topic_name(value)
+        except Exception as exc:                       # rclpy's RCLError
+            why = str(exc).replace("failed to resolve name: ", "").split(", at /")[0]
+            raise ValueError(f"topics.{name} = {short(value)!r} is not a valid topic name: "
+                             f"{why}") from None
+
     def _declare(self) -> None:
         for name, (default, desc, rng, ro) in PARAMETERS.items():
             kw = {}
@@ -964,6 +983,7 @@ class FlutterMonitor(Node):
 
     def _diagnostics(self, st: Status, counts: dict, t: int,
                      latency: Optional[dict] = None) -> DiagnosticArray:
+        fqn = self.get_fully_qualified_name()      # as diagnostic_updater names statuses
         arr = DiagnosticArray()
         arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(t, 1_000_000_000)
         kv = T.status_values(st)
@@ -976,7 +996,7 @@ class FlutterMonitor(Node):
             kv["last_internal_error"] = self.last_internal_error
         for topic in ("fold_angle", "airspeed", "fold_angle_command", "joint_states"):
             kv[f"{topic}.dropped"] = str(self.dropped.get(topic, 0))
-        main = DiagnosticStatus(level=bytes([st.level]), name="foldwing_monitor: flutter",
+        main = DiagnosticStatus(level=bytes([st.level]), name=f"{fqn}: flutter",
                                 message=st.reason, hardware_id=str(self._p("wing")),
                                 values=[KeyValue(key=k, value=v) for k, v in kv.items()])
         rec = self.recorder
@@ -994,13 +1014,13 @@ class FlutterMonitor(Node):
             rvals.update({"messages_written": str(rec.stats.written),
                           "messages_dropped": str(rec.stats.dropped),
                           "bytes": str(rec.stats.bytes)})
-        recd = DiagnosticStatus(level=bytes([rlevel]), name="foldwing_monitor: recording",
+        recd = DiagnosticStatus(level=bytes([rlevel]), name=f"{fqn}: recording",
                                 message=rmsg, hardware_id=str(self._p("wing")),
                                 values=[KeyValue(key=k, value=str(v)) for k, v in rvals.items()])
         ex = self.exact
         elevel = WARN if ex.errors and ex.last_error else OK
         exd = DiagnosticStatus(
-            level=bytes([elevel]), name="foldwing_monitor: exact solver",
+            level=bytes([elevel]), name=f"{fqn}: exact solver",
             message=ex.last_error or ("running" if self._exact_on else "off"),
             hardware_id=str(self._p("wing")),
             values=[KeyValue(key=k, value=str(v)) for k, v in {

@@ -58,13 +58,14 @@ def _param_args(params: dict) -> list[str]:
 
 
 def start_monitor(params: dict, env: dict, log_path: str, executable: Optional[list] = None,
-                  preexec_fn=None) -> subprocess.Popen:
-    """The monitor as a subprocess; stdout+stderr go to ``log_path``."""
+                  preexec_fn=None, ros_args: tuple = (), **popen) -> subprocess.Popen:
+    """The monitor as a subprocess; stdout+stderr go to ``log_path``.  ``ros_args``:
+    more ``--ros-args`` arguments (e.g. ``("-r", "__ns:=/left")``)."""
     cmd = (executable or [sys.executable, "-m", "foldwing_ros.monitor"])
-    cmd = list(cmd) + ["--ros-args"] + _param_args(params)
+    cmd = list(cmd) + ["--ros-args"] + _param_args(params) + list(ros_args)
     log = open(log_path, "ab")
     return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
-                            preexec_fn=preexec_fn)
+                            preexec_fn=preexec_fn, **popen)
 
 
 def children(pid: int) -> list:
@@ -247,15 +248,12 @@ class Probe:
         return pred()
 
     def flutter_diag(self):
-        """The latest 'foldwing_monitor: flutter' DiagnosticStatus as (level, message, {k: v})."""
-        arr = self.latest("diagnostics")
-        if arr is None:
-            return None
-        for s in arr.status:
-            if s.name.endswith(": flutter"):
-                lvl = s.level if isinstance(s.level, int) else s.level[0]
-                return lvl, s.message, {kv.key: kv.value for kv in s.values}
-        return None
+        """The latest '<monitor>: flutter' DiagnosticStatus as (level, message, {k: v})."""
+        return self.diag(": flutter")
+
+    def _mine(self, status, suffix: str) -> bool:
+        """A status of this probe's monitor (named '<fully qualified node name>: …')."""
+        return status.name == f"{self.monitor}{suffix}"
 
     def diags(self, suffix: str = ": flutter") -> list:
         """Every received status named ``…suffix`` as (stamp ns, level, message, {k: v})."""
@@ -265,19 +263,21 @@ class Probe:
         for arr in arrs:
             t = arr.header.stamp.sec * 1_000_000_000 + arr.header.stamp.nanosec
             for s in arr.status:
-                if s.name.endswith(suffix):
+                if self._mine(s, suffix):
                     lvl = s.level if isinstance(s.level, int) else s.level[0]
                     out.append((t, lvl, s.message, {kv.key: kv.value for kv in s.values}))
         return out
 
     def diag(self, suffix: str):
-        arr = self.latest("diagnostics")
-        if arr is None:
-            return None
-        for s in arr.status:
-            if s.name.endswith(suffix):
-                lvl = s.level if isinstance(s.level, int) else s.level[0]
-                return lvl, s.message, {kv.key: kv.value for kv in s.values}
+        """The latest status of this monitor named '<monitor>``suffix``' as
+        (level, message, {k: v}), or None."""
+        with self._lock:
+            arrs = [m for _, m in self.history.get("diagnostics", [])]
+        for arr in reversed(arrs):
+            for s in arr.status:
+                if self._mine(s, suffix):
+                    lvl = s.level if isinstance(s.level, int) else s.level[0]
+                    return lvl, s.message, {kv.key: kv.value for kv in s.values}
         return None
 
     # ---- services

@@ -195,6 +195,52 @@ def test_stale_while_envelope_builds_then_ok(setup):
     assert rc == 0
 
 
+def test_two_monitors_on_one_graph(setup):
+    """Issue 14 item 6: a left and a right monitor on one domain, one in namespace /left,
+    the other in /right renamed with ``-r __node:=right_monitor``.  Every node name in
+    the graph is unique (each input node is named after its monitor), each monitor takes
+    its own inputs and answers for its own state, and their /diagnostics statuses carry
+    their fully qualified names."""
+    from foldwing_ros.testing import Probe
+    s = setup
+    args = {"left": ("-r", "__ns:=/left"),
+            "right": ("-r", "__ns:=/right", "-r", "__node:=right_monitor")}
+    fqn = {"left": "/left/foldwing_monitor", "right": "/right/right_monitor"}
+    speed = {"left": 10.0, "right": 24.0}            # OK on the left, ERROR on the right
+    mons, probes = {}, {}
+    try:
+        for side in args:
+            mons[side] = start_monitor(_params(s), s["env"], str(s["base"] / f"{side}.log"),
+                                       ros_args=args[side])
+            probes[side] = Probe(fqn[side], name=f"probe_{side}", inputs=f"/{side}")
+        for side in args:
+            _wait_ready(probes[side], mons[side])
+        graph = s["probe"].node.get_node_names_and_namespaces()
+        names = [ns.rstrip("/") + "/" + n for n, ns in graph]
+        assert len(names) == len(set(names)), sorted(names)
+        for side in args:
+            assert {fqn[side], fqn[side] + "_io"} <= set(names), sorted(names)
+            probes[side].feed(PSI, speed[side])
+        for side, level in (("left", "OK"), ("right", "ERROR")):
+            p = probes[side]
+            assert p.wait_for(lambda: p.check()[1]["level"] == level, 10), p.check()[1]
+            assert p.check()[1]["airspeed_mps"] == speed[side]
+            assert p.wait_for(lambda: (p.flutter_diag() or (None,))[0] == (0 if level == "OK"
+                                                                          else 2), 10)
+            assert float(p.flutter_diag()[2]["airspeed_mps"]) == speed[side]
+        seen = {st.name for _, arr in s["probe"].history.get("diagnostics", [])
+                for st in arr.status}
+        for side in args:
+            assert {f"{fqn[side]}: flutter", f"{fqn[side]}: recording",
+                    f"{fqn[side]}: exact solver"} <= seen, sorted(seen)
+    finally:
+        for side in list(probes):
+            probes[side].feed(None)
+            probes[side].close()
+        codes = {side: stop_process(m) for side, m in mons.items()}
+    assert codes == {"left": 0, "right": 0}
+
+
 # --------------------------------------------------------------------------- recording
 def _can_mount() -> bool:
     if os.geteuid() != 0 or not shutil.which("unshare"):
