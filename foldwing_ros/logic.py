@@ -200,6 +200,9 @@ class Status:
     exact_used: bool = False
     envelope: str = ""
     prediction: Prediction = field(default_factory=Prediction)
+    #: STALE only for want of what a start brings (the first envelope being built, no
+    #: input yet): the normal start, logged at INFO, not as a fault
+    starting: bool = False
 
     @property
     def mode_zeta(self) -> np.ndarray:
@@ -467,7 +470,7 @@ class MonitorLogic:
             self.evaluations += 1
         s = self.settings
         reasons: list[str] = []
-        stale = error = warn = False
+        stale = error = warn = lost = False
         env = self.envelope
         st = Status(t=t, level=OK, reasons=reasons, warning=True)
         if env is None:
@@ -484,8 +487,9 @@ class MonitorLogic:
                 reasons.append(f"no {inp.name} input yet")
                 stale = True
             elif age > s.stale_timeout:
-                reasons.append(f"{inp.name} stale ({age:.2f} s > stale_timeout {s.stale_timeout:g} s)")
-                stale = True
+                reasons.append(f"{inp.name} stale ({human(age, 2)} s > stale_timeout "
+                               f"{s.stale_timeout:g} s)")
+                stale = lost = True
             elif inp.latest_invalid:
                 reasons.append(f"{inp.name} invalid ({inp.latest_invalid}: "
                                f"{inp.latest_bad_value!r})")
@@ -568,6 +572,7 @@ class MonitorLogic:
                                f"previous one, {serving}, while {wanted} is awaited")
                 warn = True
         st.level = STALE if stale else ERROR if error else WARN if warn else OK
+        st.starting = stale and not (lost or error)
         st.warning = st.level != OK
         st.prediction = self._predict(t, have, commit)
         return st

@@ -369,7 +369,9 @@ class FlutterMonitor(Node):
             f"foldwing_monitor {PACKAGE_VERSION}: wing {p('wing')!r}, model {p('aero_model')}, "
             f"inputs {self.sub_fold.topic_name}, {self.sub_air.topic_name}, "
             f"{self.sub_cmd.topic_name}" + (f", {self.sub_joints.topic_name}"
-                                             if self.sub_joints else ""))
+                                             if self.sub_joints else "") +
+            f"; envelope {self.logic.requested_key[:12]} being loaded or built: the level "
+            f"is STALE until it is ready")
 
     # ------------------------------------------------------------------ parameters
     def _input_topic(self, name: str) -> str:
@@ -911,7 +913,7 @@ class FlutterMonitor(Node):
         period = float(self._p("log_period"))
         if period > 0 and time.monotonic() - self._last_log >= period:
             self._last_log = time.monotonic()
-            self.get_logger().info(self._status_line(st))
+            self._log_status(st)
 
     def _publish_prediction(self, st: Status, t: int, later: Optional[list] = None) -> None:
         pr = st.prediction
@@ -928,21 +930,29 @@ class FlutterMonitor(Node):
                     f"predicted: fold to {math.degrees(pr.fold_angle):.1f}° at the current "
                     f"airspeed is NOT safe: {pr.reason}")
 
+    def _log_status(self, st: Status) -> None:
+        """The status line at the severity its level means: OK info, WARN warning,
+        ERROR error, STALE warning (info while starting: no envelope or input yet)."""
+        log = self.get_logger()
+        if st.level == OK or (st.level == STALE and st.starting):
+            log.info(self._status_line(st))
+        elif st.level == ERROR:
+            log.error(self._status_line(st))
+        else:
+            log.warning(self._status_line(st))
+
     def _note_level(self, st: Status) -> None:
         if st.level != self._last_level:
             self._last_level = st.level
-            line = self._status_line(st)
-            if st.level == OK:
-                self.get_logger().info(line)
-            elif st.level == WARN:
-                self.get_logger().warning(line)
-            else:
-                self.get_logger().error(line)
+            self._log_status(st)
 
     @staticmethod
     def _status_line(st: Status) -> str:
         def f(x, fmt):
-            return format(x, fmt) if math.isfinite(x) else "  n/a"
+            if not math.isfinite(x):
+                return "  n/a"
+            text = format(x, fmt)
+            return text if len(text) <= 10 else format(x, ".4g")     # 1e300: not 301 digits
         return (f"[{st.level_name:5s}] ψ={f(math.degrees(st.fold_angle), '5.1f')}° "
                 f"U={f(st.airspeed, '6.2f')} m/s  U_crit={f(st.critical_speed, '6.2f')} m/s  "
                 f"speed margin={f(st.speed_margin, '+.3f')}  ζ_min={f(st.damping_margin, '+.4f')}"

@@ -166,9 +166,10 @@ def test_stale_while_envelope_builds_then_ok(setup):
     # a finer grid on one worker than the other tests: a build of several seconds (4.5 s
     # here; 7.5° took 2.1 s, and DDS discovery of the new node can take 1-2 s of that),
     # so the window is there even when discovery is slow
+    log = s["base"] / "monitor_build.log"
     mon = start_monitor(_params(s, **{"envelope.use_cache": False, "envelope.workers": 1,
-                                      "envelope.fold_step_deg": 3.0}),
-                        s["env"], str(s["base"] / "monitor_build.log"))
+                                      "envelope.fold_step_deg": 3.0, "log_period": 0.2}),
+                        s["env"], str(log))
     try:
         probe.feed(PSI, 10.0)
         assert probe.wait_for(lambda: mon.poll() is None and probe.cli_check.service_is_ready(),
@@ -189,10 +190,35 @@ def test_stale_while_envelope_builds_then_ok(setup):
         assert probe.latest("envelope") is not None
         assert probe.wait_for(lambda: (probe.flutter_diag() or (1,))[0] == 0, 3)
         assert any(d[1] == 3 and "envelope not ready" in d[2] for d in probe.diags())
+        # issue 14 item 10: an ERROR state, then inputs lost (STALE after a start)
+        probe.feed(PSI, 24.0)
+        assert probe.wait_for(lambda: probe.check()[1]["level"] == "ERROR", 5)
+        time.sleep(0.6)
+        probe.feed(None)
+        assert probe.wait_for(lambda: probe.check()[1]["level"] == "STALE", 5)
+        time.sleep(0.6)
     finally:
         probe.feed(None)
         rc = stop_process(mon)
     assert rc == 0
+    # log severities: the level each status line names decides its severity; the
+    # normal start (envelope being built, no input yet) is INFO, said plainly
+    lines = [x for x in log.read_text().splitlines() if "]: [" in x]
+    status = [(x.split()[0], x.split("]: [")[1].split("]")[0].strip()) for x in lines]
+    sev = {"OK": "[INFO]", "WARN": "[WARN]", "ERROR": "[ERROR]"}
+    assert status[0] == ("[INFO]", "STALE"), lines[0]
+    starting = [x for x in lines if "envelope not ready" in x or "input yet" in x]
+    assert starting and all(x.startswith("[INFO]") for x in starting), starting
+    lost = [x for x in lines if "stale (" in x]
+    assert lost and all(x.startswith("[WARN]") for x in lost), lost
+    for (severity, level), x in zip(status, lines):
+        if level in sev:
+            assert severity == sev[level], x
+    assert sum(1 for s_, lv in status if lv == "ERROR") >= 3        # periodic lines too
+    text = log.read_text()
+    assert "being loaded or built: the level is STALE until it is ready" in text
+    assert "being built (start-up)" in text
+    assert "[ERROR]" not in text.split("ready (built")[0], "an ERROR during the normal start"
 
 
 def test_two_monitors_on_one_graph(setup):
