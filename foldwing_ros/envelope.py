@@ -51,6 +51,13 @@ NEUTRAL = 1e-9
 JUMP = 0.10
 
 
+def short(value, limit: int = 60) -> str:
+    """``repr(value)`` in at most ``limit`` characters (… marks a cut): a reason quotes
+    what it was given, never 10 kB of it."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 1] + "…"
+
+
 # --------------------------------------------------------------------------- wings
 def load_wing(spec: str) -> Wing:
     """A preset name (``duke``, ``goland``) or a path to a YAML/JSON wing file.
@@ -68,11 +75,11 @@ def load_wing(spec: str) -> Wing:
         try:
             from foldwing_core import wingfile
         except ImportError:                                    # pragma: no cover
-            raise ValueError(f"wing = {spec!r}: wing files need foldwing_core.wingfile, "
+            raise ValueError(f"wing = {short(spec)}: wing files need foldwing_core.wingfile, "
                              f"which is not installed; use a preset {sorted(presets.PRESETS)}"
                              ) from None
         return wingfile.load_wing(spec)
-    raise ValueError(f"wing = {spec!r} is neither a preset {sorted(presets.PRESETS)} "
+    raise ValueError(f"wing = {short(spec)} is neither a preset {sorted(presets.PRESETS)} "
                      f"nor a .yaml/.yml/.json wing file")
 
 

@@ -492,13 +492,17 @@ class MonitorLogic:
                 stale = lost = True
             elif inp.latest_invalid:
                 reasons.append(f"{inp.name} invalid ({inp.latest_invalid}: "
-                               f"{inp.latest_bad_value!r})")
+                               f"{human(inp.latest_bad_value, 4)})")
                 error = True
         psi, U = self.fold.value, self.airspeed.value
         st.fold_angle, st.airspeed = psi, U
+        # an airspeed quoted in a reason is the last valid one; say so when it is not current
+        last = ("last valid " if self.airspeed.latest_invalid or
+                self._age(self.airspeed, t) > s.stale_timeout else "")
         have = env is not None and self.fold.t is not None and self.airspeed.t is not None
         if have and not env.contains(psi, U):
-            reasons.append(f"airspeed {U:.3f} m/s outside the envelope (0 … {env.u_max:g} m/s)")
+            reasons.append(f"{last}airspeed {human(U)} m/s outside the envelope "
+                           f"(0 … {env.u_max:g} m/s)")
             error = True
             have = False
         if have:
@@ -536,9 +540,11 @@ class MonitorLogic:
                 reasons.append(f"unstable: damping ratio {z_used:.4g} < 0 (mode {k})")
                 error = True
             if m_used < s.critical_speed_margin:
-                reasons.append(f"speed margin {m_used:.4f} below critical_speed_margin "
-                               f"{s.critical_speed_margin:g} (U = {U:.3f}, U_crit = "
-                               f"{min(crit, st.exact_critical_speed if math.isfinite(st.exact_critical_speed) else crit):.3f} m/s)")
+                u_crit = min(crit, st.exact_critical_speed
+                             if math.isfinite(st.exact_critical_speed) else crit)
+                reasons.append(f"speed margin {human(m_used, 4)} below critical_speed_margin "
+                               f"{s.critical_speed_margin:g} ({last}U = {human(U)}, U_crit = "
+                               f"{human(u_crit)} m/s)")
                 error = True
             if self._latch.update(m_used, z_used, s, commit):
                 if not error:

@@ -66,7 +66,7 @@ from foldwing_core.aero import MODELS
 from . import topics as T
 from .envelope import (Envelope, EnvelopeBuild, ExactFlutter, ExactState, Grid,
                        default_cache_dir, envelope_key, load_cached, load_wing, save_cached,
-                       wing_key)
+                       short, wing_key)
 from .logic import (ERROR, OK, STALE, WARN, Mailbox, MonitorLogic, SequenceGaps, Settings,
                     Status, human, snapshot)
 from .msgdefs import cdr_size
@@ -173,13 +173,7 @@ def unknown_parameter(name: str) -> str:
     """The reason an unknown parameter is refused, with the nearest known name."""
     near = difflib.get_close_matches(name, list(PARAMETERS), n=1, cutoff=0.6)
     hint = f" (did you mean {near[0]!r}?)" if near else " (`ros2 param list` shows the known ones)"
-    return f"unknown parameter {short(name)!r}{hint}: this node does not declare it"
-
-
-def short(value, limit: int = 60) -> str:
-    """``value`` as text of at most ``limit`` characters (… marks a cut)."""
-    text = str(value)
-    return text if len(text) <= limit else text[:limit - 1] + "…"
+    return f"unknown parameter {short(name)}{hint}: this node does not declare it"
 
 
 def check_parameter(name: str, value) -> Optional[str]:
@@ -193,11 +187,11 @@ def check_parameter(name: str, value) -> Optional[str]:
     if type(value) is not type(default):
         hint = (f" (write {value}.0)" if isinstance(default, float) and type(value) is int
                 else "")
-        return f"{name} = {value!r} has the wrong type{hint}: it must be {allowed(name)}"
+        return f"{name} = {short(value)} has the wrong type{hint}: it must be {allowed(name)}"
     if rng is not None:
         lo, hi = rng[0].from_value, rng[0].to_value
         if not (lo <= value <= hi):                     # also NaN
-            return f"{name} = {value!r} is out of range: it must be {allowed(name)}"
+            return f"{name} = {short(value)} is out of range: it must be {allowed(name)}"
     if isinstance(default, str) and name in ("fold_joint", "recording.directory") and \
             not value.strip():
         return f"{name} is empty: it must be a non-empty string"
@@ -384,7 +378,7 @@ class FlutterMonitor(Node):
             return self.resolve_topic_name(value)
         except Exception as exc:                       # rclpy's RCLError
             why = str(exc).replace("failed to resolve name: ", "").split(", at /")[0]
-            raise ValueError(f"topics.{name} = {short(value)!r} is not a valid topic name: "
+            raise ValueError(f"topics.{name} = {short(value)} is not a valid topic name: "
                              f"{why}") from None
 
     def _declare(self) -> None:
@@ -402,7 +396,7 @@ class FlutterMonitor(Node):
                     dynamic_typing=True, **kw))
             except (rclpy.exceptions.ParameterException, TypeError) as exc:
                 over = getattr(self, "_parameter_overrides", {}).get(name)
-                got = f" = {over.value!r}" if over is not None else ""
+                got = f" = {short(over.value)}" if over is not None else ""
                 raise ValueError(f"{name}{got} is invalid: it must be {allowed(name)}"
                                  ) from exc
         for name in PARAMETERS:                 # wrong types pass declare (dynamic typing)
@@ -439,7 +433,7 @@ class FlutterMonitor(Node):
             if SETTINGS_PARAMS and any(n in new for n in SETTINGS_PARAMS):
                 self._settings({k: v for k, v in new.items() if k in SETTINGS_PARAMS}).validate()
             if "aero_model" in new and new["aero_model"] not in MODELS:
-                raise ValueError(f"aero_model = {new['aero_model']!r} is unknown; allowed: "
+                raise ValueError(f"aero_model = {short(new['aero_model'])} is unknown; allowed: "
                                  f"{', '.join(MODELS)}")
             if "wing" in new:
                 load_wing(new["wing"])
@@ -451,11 +445,14 @@ class FlutterMonitor(Node):
                 Grid(**g)
             except ValueError as exc:
                 msg = str(exc)
-                for short, full in _GRID_NAMES:
-                    msg = msg.replace(f"{short} =", f"{full} =").replace(f"{short}]", f"{full}]")
+                for core_name, full in _GRID_NAMES:
+                    msg = msg.replace(f"{core_name} =", f"{full} =").replace(f"{core_name}]",
+                                                                             f"{full}]")
                 raise ValueError(msg) from None
         except (ValueError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+            why = " ".join(str(exc).split())               # one line, of bounded length
+            return SetParametersResult(successful=False, reason=why if len(why) <= 400
+                                       else why[:399] + "…")
         return SetParametersResult(successful=True)
 
     def _applied(self, params) -> None:

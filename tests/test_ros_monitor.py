@@ -198,6 +198,33 @@ def test_invalid_inputs_are_counted_and_fail_safe(probe):
     assert probe.check()[0]
 
 
+def test_reasons_are_for_people(probe):
+    """Issue 14 item 4: a finite airspeed of 1e300 m/s is quoted as 1e+300, not with its
+    301 digits; when only invalid airspeeds follow, the reason quotes that speed as the
+    last valid one.  Parameter values in rejections are shortened too."""
+    settle(probe, math.radians(30), 1e300)
+    ok, chk = probe.check()
+    assert not ok and chk["level"] == "ERROR"
+    assert chk["reason"] == "airspeed 1e+300 m/s outside the envelope (0 … 40 m/s)"
+    probe.feed(math.radians(30), float("nan"))          # only invalid airspeeds from now
+    assert probe.wait_for(lambda: "invalid" in probe.check()[1]["reason"], 3)
+    reason = probe.check()[1]["reason"]
+    assert reason == ("airspeed invalid (nan: nan); last valid airspeed 1e+300 m/s outside "
+                      "the envelope (0 … 40 m/s)"), reason
+    settle(probe, math.radians(30), 24.0)                   # ERROR, quoting U
+    assert "(U = 24.000, U_crit = " in probe.check()[1]["reason"]
+    probe.feed(math.radians(30), -1e300)
+    assert probe.wait_for(lambda: "last valid U = 24.000" in probe.check()[1]["reason"], 3)
+    reason = probe.check()[1]["reason"]
+    assert reason.startswith("airspeed invalid (negative: -1e+300); "), reason
+    lvl, msg, _ = probe.flutter_diag()
+    assert len(msg) < 200
+    (ok, why), = probe.set_parameters({"wing": "w" * 5000})
+    assert not ok and "wing = 'www" in why and len(why) < 300, why
+    settle(probe, math.radians(30), 10.0, seconds=0.3)
+    assert probe.check()[0]
+
+
 def test_stale_then_recovery(probe):
     settle(probe, math.radians(30), 10.0)
     assert probe.check()[0]
