@@ -176,6 +176,23 @@ def unknown_parameter(name: str) -> str:
     return f"unknown parameter {short(name)}{hint}: this node does not declare it"
 
 
+def directory_problem(directory: str) -> Optional[str]:
+    """None if ``directory`` (``~`` expanded) is an existing directory this process
+    can create files in, else why not (naming ``recording.directory``).  It is not
+    created: a mistyped path must not quietly become a new directory."""
+    d = os.path.expanduser(str(directory))
+    what = f"recording.directory = {short(directory)}"
+    if not d.strip():
+        return f"{what} is empty: it must be an existing, writable directory"
+    if not os.path.exists(d):
+        return f"{what} does not exist: it must be an existing, writable directory"
+    if not os.path.isdir(d):
+        return f"{what} is not a directory: it must be an existing, writable directory"
+    if not os.access(d, os.W_OK | os.X_OK):
+        return f"{what} is not writable by this process: it must be an existing, writable directory"
+    return None
+
+
 def check_parameter(name: str, value) -> Optional[str]:
     """None if ``value`` is a valid value of parameter ``name`` on its own (type and
     range), else the reason, naming the parameter and what it accepts.  The
@@ -351,14 +368,16 @@ class FlutterMonitor(Node):
         self._diag_key: Optional[tuple] = None  # (level, recording status) last published
         self._timer = self.create_timer(1.0 / p("publish_rate"), self._on_timer,
                                         callback_group=self._g_in)
+        # recording first: a start-up value that cannot be honoured ends the start
+        # (exit 2) before any thread or process is started
+        if p("recording.enabled") and not self._start_recording():
+            raise ValueError(f"recording.enabled = true: {self.recording_error}")
         self.exact = ExactWorker(self._exact_state_cb, self._exact_flutter_cb,
                                  rate=p("exact_rate") or 1.0)
         self._exact_on = p("exact_rate") > 0
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._applied)
         self._start_envelope(reason="start-up")
-        if p("recording.enabled"):
-            self._start_recording()
         self.get_logger().info(
             f"foldwing_monitor {PACKAGE_VERSION}: wing {p('wing')!r}, model {p('aero_model')}, "
             f"inputs {self.sub_fold.topic_name}, {self.sub_air.topic_name}, "
@@ -449,6 +468,23 @@ class FlutterMonitor(Node):
                     msg = msg.replace(f"{core_name} =", f"{full} =").replace(f"{core_name}]",
                                                                              f"{full}]")
                 raise ValueError(msg) from None
+            rec = self.recorder if hasattr(self, "recorder") else None
+            recording = rec is not None and rec.active
+            if "recording.directory" in new:
+                why = directory_problem(new["recording.directory"])
+                if why:
+                    raise ValueError(why)
+                if recording and new["recording.directory"] != self._p("recording.directory"):
+                    raise ValueError(f"recording.directory cannot change while recording to "
+                                     f"{rec.path}: stop recording first")
+            if new.get("recording.enabled") is True and getattr(self, "exact", None) \
+                    is not None and not recording:
+                # start it here, last: the value is refused unless the node records
+                if not self._start_recording(
+                        new.get("recording.directory", self._p("recording.directory")),
+                        new.get("recording.flush_period", self._p("recording.flush_period"))):
+                    raise ValueError(f"recording.enabled = true refused: "
+                                     f"{self.recording_error}")
         except (ValueError, TypeError) as exc:
             why = " ".join(str(exc).split())               # one line, of bounded length
             return SetParametersResult(successful=False, reason=why if len(why) <= 400
@@ -480,11 +516,13 @@ class FlutterMonitor(Node):
             self.exact.rate = r or 1.0
         if names & set(ENVELOPE_PARAMS):
             self._start_envelope(reason="parameter change")
-        if "recording.enabled" in names:
-            if self._p("recording.enabled"):
-                self._start_recording()
-            else:
-                self._stop_recording()
+        if "recording.flush_period" in names and self.recorder is not None:
+            self.recorder.flush_period = float(self._p("recording.flush_period"))
+            self.recorder.poll_period = min(self.recorder.poll_period,
+                                            self.recorder.flush_period)
+        # recording.enabled := true started the recording in _validate (or was refused)
+        if "recording.enabled" in names and not self._p("recording.enabled"):
+            self._stop_recording()
 
     # ------------------------------------------------------------------ envelope
     def _grid(self) -> Grid:
@@ -676,21 +714,27 @@ class FlutterMonitor(Node):
             "config": json.dumps(self._config_dict()),
         }}
 
-    def _start_recording(self) -> str:
+    def _start_recording(self, directory: Optional[str] = None,
+                         flush_period: Optional[float] = None) -> str:
+        """Start a session file (in ``directory``, default the parameter's); its path,
+        or '' with :attr:`recording_error` set."""
         with self._lock:
-            return self._start_recording_locked()
+            return self._start_recording_locked(
+                self._p("recording.directory") if directory is None else directory,
+                self._p("recording.flush_period") if flush_period is None else flush_period)
 
-    def _start_recording_locked(self) -> str:
+    def _start_recording_locked(self, directory: str, flush_period: float) -> str:
         if self.recorder is not None and self.recorder.active:
             return self.recorder.path
-        directory = os.path.expanduser(str(self._p("recording.directory")))
+        why = directory_problem(directory)
+        if why:
+            self.recording_error = f"recording not started: {why}"
+            return ""
         try:
-            path = session_filename(directory)
-            rec = Recorder(path, self._metadata(), float(self._p("recording.flush_period")),
-                           serialize=_cdr)
+            path = session_filename(os.path.expanduser(str(directory)))
+            rec = Recorder(path, self._metadata(), float(flush_period), serialize=_cdr)
         except OSError as exc:
             self.recording_error = f"recording not started: {exc}"
-            self.get_logger().error(self.recording_error)
             return ""
         for pub in self._latched:
             rel = pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
@@ -906,6 +950,11 @@ class FlutterMonitor(Node):
                 self._next_diag = now + 1.0 / float(self._p("diagnostics_rate"))
         for item in later:
             self._send(*item)
+        rec = self.recorder
+        if rec is not None and rec.error:
+            # the recorder stopped by itself (disk full, write error): so does the parameter
+            self._stop_recording()
+            self.set_parameters([rclpy.parameter.Parameter("recording.enabled", value=False)])
         self._note_level(st)
         period = float(self._p("log_period"))
         if period > 0 and time.monotonic() - self._last_log >= period:
@@ -1048,20 +1097,22 @@ class FlutterMonitor(Node):
 
     @_guarded
     def _srv_recording(self, request, response):
+        """The same as setting ``recording.enabled``: one path, so the parameter and
+        the service always agree."""
         if request.data:
-            path = self._start_recording()
-            response.success = bool(path)
-            response.message = path if path else self.recording_error
+            res, = self.set_parameters([rclpy.parameter.Parameter("recording.enabled",
+                                                                  value=True)])
+            rec = self.recorder
+            response.success = bool(res.successful and rec is not None and rec.active)
+            response.message = rec.path if response.success else (res.reason or
+                                                                   self.recording_error)
         else:
             path = self._stop_recording()
+            self.set_parameters([rclpy.parameter.Parameter("recording.enabled", value=False)])
             response.success = True
             response.message = path if path else "was not recording"
             if self.recording_error and path:
                 response.message = f"{path} ({self.recording_error})"
-        # keep the parameter in step (its apply callback is idempotent)
-        if response.success and bool(self._p("recording.enabled")) != bool(request.data):
-            self.set_parameters([rclpy.parameter.Parameter("recording.enabled",
-                                                           value=bool(request.data))])
         return response
 
     @_guarded

@@ -116,7 +116,7 @@ class Probe:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Bool, Float64, Float64MultiArray, String
         from std_srvs.srv import SetBool, Trigger
-        from rcl_interfaces.srv import SetParameters
+        from rcl_interfaces.srv import GetParameters, SetParameters
 
         self.rclpy = rclpy
         self.monitor = monitor.rstrip("/")
@@ -151,7 +151,9 @@ class Probe:
         self.cli_rec = n.create_client(SetBool, f"{self.monitor}/set_recording")
         self.cli_reload = n.create_client(Trigger, f"{self.monitor}/reload")
         self.cli_params = n.create_client(SetParameters, f"{self.monitor}/set_parameters")
+        self.cli_get = n.create_client(GetParameters, f"{self.monitor}/get_parameters")
         self._Trigger, self._SetBool, self._SetParameters = Trigger, SetBool, SetParameters
+        self._GetParameters = GetParameters
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(n)
         self._stop = False
@@ -317,6 +319,13 @@ class Probe:
         req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in params.items()]
         r = self._call(self.cli_params, req, timeout)
         return [(x.successful, x.reason) for x in r.results]
+
+    def get_parameters(self, *names: str, timeout: float = 10.0) -> dict:
+        """{name: value} of the monitor's parameters (None for one it does not have)."""
+        from rclpy.parameter import parameter_value_to_python
+        r = self._call(self.cli_get, self._GetParameters.Request(names=list(names)), timeout)
+        return {n: (parameter_value_to_python(v) if v.type else None)
+                for n, v in zip(names, r.values)}
 
     def close(self) -> None:
         self._stop = True

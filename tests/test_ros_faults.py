@@ -300,9 +300,10 @@ def _recording_error_keeps_monitoring(probe, word):
 
 
 def test_unwritable_directory(setup):
-    """Recording cannot start: ERROR on the recording status with the reason; the
-    monitor runs on.  As root (which ignores file modes) the directory is a read-only
-    tmpfs in the monitor's own mount namespace."""
+    """A recording directory the node cannot write to: refused at start-up (one line,
+    exit status 2) and at run time (the old value is kept, recording.enabled stays
+    false); monitoring is not affected.  As root (which ignores file modes) the directory
+    is a read-only tmpfs in the monitor's own mount namespace."""
     s = setup
     probe = s["probe"]
     d = s["base"] / "readonly"
@@ -314,17 +315,27 @@ def test_unwritable_directory(setup):
         exe = None
     else:
         pytest.skip("root without mount namespaces: no unwritable directory to be had")
+    cmd = (exe or [sys.executable, "-m", "foldwing_ros.monitor"]) + ["--ros-args"] + [
+        a for k, v in _params(s, **{"recording.enabled": True, "recording.directory": str(d)}
+                              ).items() for a in ("-p", f"{k}:={v}")]
+    r = subprocess.run(cmd, env=s["env"], capture_output=True, text=True, timeout=60)
+    out = r.stdout + r.stderr
+    assert r.returncode == 2 and "Traceback" not in out, out
+    (line,) = [x for x in r.stderr.splitlines() if "invalid parameter" in x]
+    assert "recording.directory" in line and "not writable" in line, line
     probe.clear()
     probe.forget("envelope")                      # latched by the last monitor
-    mon = start_monitor(_params(s, **{"recording.enabled": True, "recording.directory": str(d)}),
-                        s["env"], str(s["base"] / "monitor_readonly.log"), executable=exe)
+    mon = start_monitor(_params(s), s["env"], str(s["base"] / "monitor_readonly.log"),
+                        executable=exe)
     try:
         _wait_ready(probe, mon)
         probe.feed(PSI, 12.0)
-        msg = _recording_error_keeps_monitoring(probe, "not writable")
-        assert "recording not started" in msg
-        ok, why = probe.set_recording(True)            # asked again: a clear no, not a crash
-        assert not ok and "not writable" in why
+        (ok, why), = probe.set_parameters({"recording.directory": str(d)})
+        assert not ok and "not writable" in why, why
+        assert probe.get_parameters("recording.directory")["recording.directory"] == \
+            str(s["base"])
+        assert probe.wait_for(lambda: probe.check()[0], 10), probe.check()[1]["reason"]
+        assert probe.diag(": recording")[:2] == (0, "not recording")
         assert mon.poll() is None
     finally:
         probe.feed(None)

@@ -431,6 +431,53 @@ def test_set_recording_and_replay(node, probe):
     assert "ERROR" in rep.levels and "OK" in rep.levels
 
 
+def test_recording_parameters_say_what_the_node_does(node, probe, tmp_path):
+    """Issue 14 item 3: recording.directory must be an existing writable directory (it
+    is never created); recording.enabled reads true only while a file is written (the
+    start is tried before the value is accepted); the directory cannot change under a
+    running session, and a recorder that stops by itself sets recording.enabled false."""
+    def params():
+        return probe.get_parameters("recording.enabled", "recording.directory")
+    before = params()
+    assert before["recording.enabled"] is False
+    (ok, why), = probe.set_parameters({"recording.directory": str(tmp_path / "missing")})
+    assert not ok and "does not exist" in why and "recording.directory" in why, why
+    f = tmp_path / "a_file"
+    f.write_text("")
+    (ok, why), = probe.set_parameters({"recording.directory": str(f)})
+    assert not ok and "not a directory" in why, why
+    assert params() == before
+    gone = tmp_path / "gone"
+    gone.mkdir()
+    (ok, why), = probe.set_parameters({"recording.directory": str(gone)})
+    assert ok, why
+    gone.rmdir()                          # valid when set, removed since
+    (ok, why), = probe.set_parameters({"recording.enabled": True})
+    assert not ok and "does not exist" in why, why
+    assert params()["recording.enabled"] is False and node.recorder is None
+    ok, why = probe.set_recording(True)
+    assert not ok and "does not exist" in why, why
+    assert params()["recording.enabled"] is False
+    # a good directory: the parameter and the service agree
+    (ok, why), = probe.set_parameters({"recording.directory": str(tmp_path)})
+    assert ok, why
+    (ok, why), = probe.set_parameters({"recording.enabled": True})
+    assert ok, why
+    assert node.recorder is not None and node.recorder.active
+    assert node.recorder.path.startswith(str(tmp_path))
+    (ok, why), = probe.set_parameters({"recording.directory": before["recording.directory"]})
+    assert not ok and "while recording" in why, why
+    ok, path = probe.set_recording(False)
+    assert ok and path.startswith(str(tmp_path)) and params()["recording.enabled"] is False
+    ok, path = probe.set_recording(True)
+    assert ok and params()["recording.enabled"] is True
+    node.recorder.error = "recording stopped: [Errno 28] No space left on device"
+    assert probe.wait_for(lambda: params()["recording.enabled"] is False, 5)
+    assert node.recorder is None and "No space left" in probe.diag(": recording")[1]
+    (ok, why), = probe.set_parameters({"recording.directory": before["recording.directory"]})
+    assert ok, why
+
+
 def test_exact_solver_not_converged_is_error(node, probe):
     """An exact refinement that did not converge at the current state: ~/check false
     with the reason, warning on, ERROR in /diagnostics; a converged one clears it."""

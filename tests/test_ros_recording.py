@@ -217,8 +217,9 @@ def test_kill_9_loses_at_most_a_second(setup):
 
 
 def test_recording_failures_keep_monitoring(setup):
-    """A missing directory, then a file-size limit mid-session (as a full disk):
-    recording stops with an ERROR diagnostic, monitoring goes on, the file is valid."""
+    """A missing directory (refused), then a file-size limit mid-session (as a full
+    disk): recording stops with an ERROR diagnostic and recording.enabled reads false
+    again, monitoring goes on, the file is valid."""
     s = setup
     probe = s["probe"]
     missing = s["base"] / "does" / "not" / "exist"
@@ -228,22 +229,20 @@ def test_recording_failures_keep_monitoring(setup):
 
     def limit_file_size():
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-    mon = start_monitor(_params(s, **{"recording.enabled": True,
-                                      "recording.directory": str(missing)}),
-                        s["env"], str(s["base"] / "monitor_limits.log"),
+    mon = start_monitor(_params(s), s["env"], str(s["base"] / "monitor_limits.log"),
                         preexec_fn=limit_file_size)
     try:
         probe.clear()
         _wait_ready(probe, mon)
         probe.feed(math.radians(30), 12.0)
-        assert probe.wait_for(lambda: (probe.diag(": recording") or (0,))[0] == 2, 10)
-        lvl, msg, kv = probe.diag(": recording")
-        assert "does not exist" in msg
+        (ok, why), = probe.set_parameters({"recording.directory": str(missing)})
+        assert not ok and "does not exist" in why, why
         assert probe.wait_for(lambda: probe.check()[0], 15)   # monitoring is not affected
         (ok, _), = probe.set_parameters({"recording.directory": str(good)})
         assert ok
         ok, path = probe.set_recording(True)
         assert ok and path.startswith(str(good))
+        assert probe.get_parameters("recording.enabled")["recording.enabled"] is True
         # fill the file: the node records inputs, outputs and diagnostics
         t_end = time.monotonic() + 40
         while time.monotonic() < t_end:
@@ -255,6 +254,8 @@ def test_recording_failures_keep_monitoring(setup):
             time.sleep(0.01)
         lvl, msg, kv = probe.diag(": recording")
         assert lvl == 2 and "File too large" in msg, msg
+        assert probe.wait_for(lambda: probe.get_parameters("recording.enabled")[
+            "recording.enabled"] is False, 5)
         n0 = len(probe.since("damping_margin", 0))
         time.sleep(0.5)
         assert len(probe.since("damping_margin", 0)) > n0       # still monitoring
