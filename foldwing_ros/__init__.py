@@ -1,1 +1,11 @@
 """foldwing_ros — the ROS 2 adapter over foldwing_core (the monitor node: issue 4)."""
+import os as _os
+import sys as _sys
+
+# A solver process the node spawned (envelope workers, the exact solver's child) is
+# stopped by the node.  A terminal's Ctrl-C goes to the whole process group, and would
+# otherwise interrupt them mid-import with a traceback each.  Here, the first import
+# of the spawned process, so that the window is the interpreter's start-up only.
+if "--multiprocessing-fork" in getattr(_sys, "orig_argv", ()) and _os.environ.get("FOLDWING_NODE_CHILD") == "1":
+    import signal as _signal
+    _signal.signal(_signal.SIGINT, _signal.SIG_IGN)

@@ -480,8 +480,14 @@ class EnvelopeBuild:
         return self.done, self.total
 
     def cancel(self):
+        """Abandon the build: queued columns are dropped and running ones stopped (the
+        workers are terminated, so a cancelled build never delays the node's exit)."""
         self._cancelled = True
+        procs = list((self._pool._processes or {}).values())
         self._pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            if proc.is_alive():
+                proc.terminate()
 
     def result(self, timeout: float | None = None) -> Envelope:
         cols = [f.result(timeout=timeout) for f in self._futures]

@@ -46,6 +46,7 @@ import rclpy
 import rclpy.exceptions
 import rclpy.parameter
 import rclpy.signals
+import rclpy.utilities
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
@@ -577,10 +578,6 @@ class FlutterMonitor(Node):
             return gen == self.logic.generation and not self._closing
 
         def run():
-            # Ctrl-C is for the main thread: the solver processes started from here
-            # inherit this mask, so a terminal's SIGINT to the process group does not
-            # kill them mid-import with a traceback (the node stops them itself)
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
             t0 = time.monotonic()
             try:
                 env = load_cached(cache_dir, key) if use_cache else None
@@ -1294,6 +1291,16 @@ def prioritise(priority: int, logger) -> bool:
     return True
 
 
+def _rcl_message(exc: Exception) -> str:
+    """rcl's error text in one line, without its source locations."""
+    if type(exc).__name__ == "UnknownROSArgsError":
+        return f"unknown ROS arguments {exc}"
+    text = " ".join(str(exc).split())
+    for prefix in ("failed to initialize rcl: ", "Failed to parse ROS arguments: "):
+        text = text.replace(prefix, "")
+    return text.split(", at /")[0]
+
+
 def main(argv: Optional[list] = None) -> int:
     """Entry point of ``ros2 run foldwing_ros monitor`` and ``python -m foldwing_ros.monitor``.
 
@@ -1308,11 +1315,19 @@ def main(argv: Optional[list] = None) -> int:
               flush=True)
         return 2
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ["FOLDWING_NODE_CHILD"] = "1"    # spawned solvers ignore Ctrl-C (__init__.py)
     sys.setswitchinterval(2e-4)                # an input waits at most this for the GIL
     if hasattr(signal, "SIGXFSZ"):             # file-size limit: EFBIG instead of death
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     args = sys.argv if argv is None else argv
-    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    try:
+        # parsed first on their own: rcl_init would also log an ERROR line of its own
+        rclpy.utilities.remove_ros_args(args)
+        rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    except Exception as exc:          # RCLError, UnknownROSArgsError: a malformed --ros-args
+        print(f"foldwing_monitor: invalid arguments: {_rcl_message(exc)}", file=sys.stderr,
+              flush=True)
+        return 2
     stop = threading.Event()
 
     def on_signal(signum, frame):
@@ -1327,6 +1342,10 @@ def main(argv: Optional[list] = None) -> int:
             node = FlutterMonitor()
         except ValueError as exc:               # a bad parameter: one line, no traceback
             print(f"foldwing_monitor: invalid parameter: {exc}", file=sys.stderr, flush=True)
+            return 2
+        except rclpy.exceptions.NameValidationException as exc:    # a bad node name
+            print(f"foldwing_monitor: invalid arguments: {_rcl_message(exc)}",
+                  file=sys.stderr, flush=True)
             return 2
         # everything allocated so far (modules, rclpy, the node) lives as long as the
         # node: out of the collector's scans, which then see only new objects.  Here,

@@ -26,8 +26,8 @@ pytest.importorskip("rosbags")
 
 from helpers import monitor_setup  # noqa: E402
 from foldwing_ros.mcap_tools import is_complete, read_session  # noqa: E402
-from foldwing_ros.testing import (BURST_BASE, TEST_GRID_PARAMS, start_burst,  # noqa: E402
-                                  start_monitor, stop_process)
+from foldwing_ros.testing import (BURST_BASE, TEST_GRID_PARAMS, children,  # noqa: E402
+                                  start_burst, start_monitor, stop_process)
 
 PSI = math.radians(30)
 STALE_TIMEOUT = 0.4
@@ -402,7 +402,10 @@ def test_full_disk(setup):
     ("warn_speed_margin:=0.01", ["warn_speed_margin", "critical_speed_margin"]),
     ("aero_model:=potential_flow", ["aero_model", "unsteady"]),
     ("warn_speed_marign:=0.3", ["unknown parameter 'warn_speed_marign'",
-                                "did you mean 'warn_speed_margin'"])])
+                                "did you mean 'warn_speed_margin'"]),
+    ("topics.fold_angle:=bad name!!", ["topics.fold_angle = 'bad name!!'",
+                                       "not a valid topic name", "alphanumerics"]),
+    ("topics.airspeed:=/a/../b", ["topics.airspeed = '/a/../b'", "not a valid topic name"])])
 def test_bad_parameter_at_start_up(setup, arg, words):
     """A bad parameter on the command line: one line naming it and what it accepts,
     exit status 2, no traceback."""
@@ -416,6 +419,80 @@ def test_bad_parameter_at_start_up(setup, arg, words):
     assert len(line) == 1, out
     for w in words:
         assert w in line[0], line[0]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["-p", "n_modes"], ["parameter override rule", "'-p n_modes'"]),
+    (["--params-file", "/nonexistent/monitor.yaml"], ["params file", "/nonexistent/monitor.yaml"]),
+    (["--params-file"], ["--params-file", "No file path provided"]),
+    (["-r", "__node:=left!"], ["remap rule", "__node:=left!"]),
+    (["-p", "n_modes:=4", "stray"], ["unknown ROS arguments", "stray"])],
+    ids=["p_without_value", "missing_params_file", "params_file_without_path", "bad_remap",
+         "stray_argument"])
+def test_malformed_ros_args(setup, args, words):
+    """Issue 14 item 5: a malformed --ros-args is one line naming what is wrong (rcl's
+    own ERROR line is not printed beside it), exit status 2, no traceback."""
+    r = subprocess.run([sys.executable, "-m", "foldwing_ros.monitor", "--ros-args"] + args,
+                       env=setup["env"], capture_output=True, text=True, timeout=60)
+    out = r.stdout + r.stderr
+    assert r.returncode == 2, out
+    assert "Traceback" not in out and r.stdout == "", out
+    (line,) = r.stderr.splitlines()
+    assert line.startswith("foldwing_monitor: invalid arguments: "), line
+    for w in words:
+        assert w in line, line
+    assert "/project/src" not in line                   # rcl's source locations
+
+
+def _group_gone(pgid: int, timeout: float) -> bool:
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.mark.parametrize("when", ["during_build", "after_inputs"])
+def test_ctrl_c_is_silent(setup, when):
+    """Issue 14 item 5: Ctrl-C in a terminal (SIGINT to the whole process group: the
+    node, its envelope workers, the exact solver's child) during an envelope build or
+    after inputs: no traceback from any of them, exit status 0, and no process of the
+    group left behind."""
+    import signal
+    s = setup
+    probe = s["probe"]
+    log = s["base"] / f"monitor_ctrl_c_{when}.log"
+    extra = ({"envelope.use_cache": False, "envelope.workers": 2, "envelope.fold_step_deg": 3.0}
+             if when == "during_build" else {})
+    probe.clear()
+    probe.forget("envelope")
+    mon = start_monitor(_params(s, **extra), s["env"], str(log), start_new_session=True)
+    try:
+        if when == "during_build":
+            t_end = time.monotonic() + 60
+            while "being built" not in log.read_text() and time.monotonic() < t_end:
+                time.sleep(0.05)
+            time.sleep(1.5)                 # the workers are up and computing
+            assert mon.poll() is None and len(children(mon.pid)) >= 2
+        else:
+            _wait_ready(probe, mon)
+            probe.feed(PSI, 12.0)
+            assert probe.wait_for(lambda: probe.check()[1]["exact_damping_margin"]
+                                  is not None, 20)     # the exact child is at work
+        os.killpg(mon.pid, signal.SIGINT)
+        rc = mon.wait(30)
+    finally:
+        probe.feed(None)
+        if mon.poll() is None:
+            os.killpg(mon.pid, signal.SIGKILL)
+    assert _group_gone(mon.pid, 10), "solver processes left behind"
+    text = log.read_text()
+    assert rc == 0, text[-2000:]
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text, text[-3000:]
+    assert "shutting down" in text
 
 
 def test_main_refuses_to_run_in_a_multiprocessing_child(setup, tmp_path):
