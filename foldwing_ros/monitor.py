@@ -69,7 +69,7 @@ from .envelope import (Envelope, EnvelopeBuild, ExactFlutter, ExactState, Grid,
                        default_cache_dir, envelope_key, load_cached, load_wing, save_cached,
                        short, wing_key)
 from .logic import (ERROR, OK, STALE, WARN, Mailbox, MonitorLogic, SequenceGaps, Settings,
-                    Status, human, snapshot)
+                    Status, snapshot)
 from .msgdefs import cdr_size
 from .recorder import Recorder, qos_yaml, session_filename
 from .worker import ExactWorker
