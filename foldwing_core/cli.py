@@ -839,7 +839,13 @@ def _session_tools(argv) -> int:
 
 
 def main(argv=None) -> int:
-    """Run ``foldwing`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    """Run ``foldwing`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status
+    (a closed stdout: 141, Ctrl-C: 130, without a traceback; :mod:`foldwing_core.entry`)."""
+    from .entry import guarded
+    return guarded(_main, argv)
+
+
+def _main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] in ("mcap", "replay"):
         return _session_tools(argv)
@@ -866,9 +872,6 @@ def _run(args) -> int:
     except (ValueError, SolverError) as exc:          # CLIError, WingFileError, core checks
         print(f"foldwing: error: {exc}", file=sys.stderr)
         return 2
-    except BrokenPipeError:                            # `foldwing ... | head`
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
     except KeyboardInterrupt:
         print("foldwing: interrupted", file=sys.stderr)
         return 130

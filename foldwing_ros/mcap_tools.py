@@ -14,6 +14,12 @@ without one after a write error) (a session killed with ``kill -9`` loses only
 the chunk being filled, at most ``recording.flush_period``), then writes a
 finished file (data end, summary with chunk indexes and statistics, footer):
 in place by default (the original is kept as ``FILE.orig``), or to ``-o``.
+A file that a live recorder still writes (it holds an ``flock`` on it) is never
+rewritten in place: that would rename it away from the writer, and everything
+recorded afterwards would go to a file without a name.  ``recover`` refuses it
+(:class:`BeingWrittenError`, exit status 75, EX_TEMPFAIL: try again when the
+recording has stopped); with ``-o`` it writes a snapshot of what is on disk and
+leaves the original alone.
 
 **replay** feeds the recorded inputs (and the recorded exact-solver results)
 through the same :class:`foldwing_ros.logic.MonitorLogic`, with the envelope
@@ -41,10 +47,35 @@ from typing import Iterator, Optional
 
 import numpy as np
 
-__all__ = ["recover", "RecoverResult", "read_session", "replay", "ReplayReport", "main",
+__all__ = ["recover", "RecoverResult", "BeingWrittenError", "being_written", "read_session", "replay", "ReplayReport", "main",
            "recover_main", "replay_main", "is_complete"]
 
 MAGIC = b"\x89MCAP0\r\n"
+#: ``recover`` of a file that is still being written, in place (sysexits EX_TEMPFAIL)
+EXIT_BEING_WRITTEN = 75
+
+
+class BeingWrittenError(OSError):
+    """The file is locked by a live recorder: it must not be rewritten in place."""
+
+
+def being_written(path: str) -> bool:
+    """True if a live process holds the recorder's exclusive ``flock`` on ``path``
+    (the kernel drops it when the writer closes the file or dies)."""
+    import fcntl
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:                              # no locks on this file system
+        return False
+    finally:
+        os.close(fd)                             # also drops our shared lock
+    return False
 
 
 # --------------------------------------------------------------------------- reading
@@ -95,6 +126,7 @@ class RecoverResult:
     path: str
     output: str
     complete: bool                      # the input was already a finished file
+    live: bool = False                  # the input is still being written: a snapshot
     messages: int = 0
     channels: int = 0
     schemas: int = 0
@@ -108,9 +140,13 @@ class RecoverResult:
             return f"{self.path}: already complete ({self.messages} messages); nothing to do"
         span = ((self.last_time - self.first_time) * 1e-9
                 if self.first_time is not None and self.last_time is not None else 0.0)
-        return (f"{self.path}: recovered {self.messages} messages on {self.channels} channels "
+        what = ("is still being written: wrote a snapshot of what is on disk now, "
+                if self.live else "recovered ")
+        return (f"{self.path}: {what}{self.messages} messages on {self.channels} channels "
                 f"({span:.3f} s), {self.metadata} metadata records -> {self.output}"
-                + (f"; the input stopped at: {self.stopped_at}" if self.stopped_at else ""))
+                + ("; the original is untouched" if self.live else "")
+                + (f"; the input stopped at: {self.stopped_at}"
+                   if self.stopped_at and not self.live else ""))
 
 
 def recover(path: str, output: Optional[str] = None, force: bool = False,
@@ -119,14 +155,25 @@ def recover(path: str, output: Optional[str] = None, force: bool = False,
 
     ``output`` None rewrites in place (original kept as ``path + '.orig'`` if
     ``keep_original``).  A file that is already complete is left alone unless
-    ``force``.
+    ``force``.  A file that a live recorder holds locked raises
+    :class:`BeingWrittenError` in place; to another ``output`` it is copied as it
+    is on disk now (``live`` in the result), and the original is not touched.
     """
     from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
     from mcap.writer import CompressionType, Writer
 
+    in_place = output is None or os.path.abspath(output) == os.path.abspath(path)
+    live = being_written(path)
+    if live and in_place:
+        raise BeingWrittenError(
+            f"{path} is still being written by a running recorder (it holds the file's "
+            f"lock): not touched; recover it after the recording stops, or write a "
+            f"snapshot with -o OUT")
+    if in_place:
+        output = None
     complete = bool(_summary_start(path))          # finished, with summary and indexes
     size = os.path.getsize(path)
-    res = RecoverResult(path, output or path, complete)
+    res = RecoverResult(path, output or path, complete, live)
     if complete and not force:
         res.messages = sum(1 for _ in read_session(path))
         if output is not None and os.path.abspath(output) != os.path.abspath(path):
@@ -606,6 +653,9 @@ def recover_main(argv=None) -> int:
     a = ap.parse_args(argv)
     try:
         r = recover(a.file, a.output, force=a.force, keep_original=not a.no_backup)
+    except BeingWrittenError as exc:
+        print(f"foldwing mcap recover: {exc}", file=sys.stderr)
+        return EXIT_BEING_WRITTEN
     except (OSError, ValueError) as exc:
         print(f"foldwing mcap recover: {exc}", file=sys.stderr)
         return 2
@@ -658,7 +708,9 @@ def info_main(argv=None) -> int:
         counts[(m.topic, m.type_name)] = counts.get((m.topic, m.type_name), 0) + 1
         t0 = m.log_time if t0 is None else t0
         t1 = m.log_time
-    print(f"{a.file}: {'complete' if is_complete(a.file) else 'NOT finished (recover it)'}, "
+    state = ("being written (a live recording)" if being_written(a.file) else
+             "complete" if is_complete(a.file) else "NOT finished (recover it)")
+    print(f"{a.file}: {state}, "
           f"{sum(counts.values())} messages, "
           f"{((t1 or 0) - (t0 or 0)) * 1e-9:.3f} s")
     for name, md in read_metadata(a.file).items():
@@ -672,14 +724,16 @@ def info_main(argv=None) -> int:
 
 
 def main(argv=None) -> int:
-    """``python -m foldwing_ros.mcap_tools recover|replay|info ...``"""
+    """``python -m foldwing_ros.mcap_tools recover|replay|info ...`` (a closed stdout
+    ends it with status 141, Ctrl-C with 130, silently: :mod:`foldwing_core.entry`)."""
+    from foldwing_core.entry import guarded
     argv = sys.argv[1:] if argv is None else list(argv)
     cmds = {"recover": recover_main, "replay": replay_main, "info": info_main}
     if not argv or argv[0] not in cmds:
         print("usage: python -m foldwing_ros.mcap_tools {recover,replay,info} FILE [options]",
               file=sys.stderr)
         return 2
-    return cmds[argv[0]](argv[1:])
+    return guarded(cmds[argv[0]], argv[1:])
 
 
 if __name__ == "__main__":

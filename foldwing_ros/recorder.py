@@ -9,7 +9,9 @@ message, had cost the node 0.25 ms of CPU per input at 100 Hz (docs/performance.
 session 6).  Chunks are
 small and closed, and the file flushed to the OS, at least every ``flush_period``
 seconds, so a crash or ``kill -9`` loses at most that much; ``foldwing mcap
-recover`` turns such a cut file into a finished one.
+recover`` turns such a cut file into a finished one.  While the file is open the
+recorder holds an exclusive ``flock`` on it, which ``recover`` checks: it does not
+rewrite a file that is still being written.
 
 Any OSError (directory missing or not writable, disk full, file-size limit,
 write error) stops the recording: the file keeps everything up to the last
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import collections
 import datetime as _dt
+import fcntl
 import os
 import threading
 import time
@@ -36,11 +39,22 @@ _SLICE = 32                 # messages written per hold of the GIL (see Recorder
 
 class _File:
     """An unbuffered file whose ``write`` writes everything or raises (a raw
-    ``write(2)`` may be short on a full disk; mcap ignores the count)."""
+    ``write(2)`` may be short on a full disk; mcap ignores the count).
+
+    It holds an exclusive ``flock`` on the file while it is open: ``foldwing mcap
+    recover`` refuses to rewrite a locked file in place (it would move a file that is
+    still being written).  The kernel drops the lock when the file is closed or the
+    process dies, even by ``kill -9``; the fd is not inherited (spawned children).
+    ``locked`` is False on a file system without locks: recording goes on."""
 
     def __init__(self, path: str):
         self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self.pos = 0
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            self.locked = True
+        except OSError:
+            self.locked = False
 
     def write(self, b) -> int:
         view = memoryview(b)

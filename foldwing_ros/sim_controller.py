@@ -9,9 +9,16 @@ toward 60° while speeding up to and past the flutter boundary there
 (U_F(60°) ≈ 21.1 m/s), unfolds to 90° (U_F ≈ 44.9 m/s) which makes it safe
 again, then accelerates toward and past that boundary.  It ends by itself.
 
-Run: ``ros2 run foldwing_ros sim_controller`` or ``python -m foldwing_ros.sim_controller``;
-parameters ``rate`` (Hz), ``time_scale`` (>1 = slower), ``script``,
-``publish_joint_states``, ``reliable`` (QoS of its publishers), ``lead`` (s).
+Run: ``ros2 run foldwing_ros sim_controller`` or ``python -m foldwing_ros.sim_controller``.
+Its parameters and their defaults are :data:`PARAMETERS` (the one source:
+``config/sim_controller.yaml`` and docs/ros.md §5 repeat it, and a test checks
+that they agree).  By default it waits up to 300 s for the monitor's latched
+``envelope`` before the script starts, so that the monitor can judge it from the
+first sample.
+
+Exit status: 0 when the script ran to its end; 2 for an invalid parameter or
+malformed ``--ros-args`` (one line on stderr); 130 on SIGINT (Ctrl-C) and 143 on SIGTERM, silently, at any
+moment; 141, silently, when its stdout is a closed pipe.
 """
 from __future__ import annotations
 
@@ -24,7 +31,7 @@ from typing import Optional
 
 import numpy as np
 
-__all__ = ["SCRIPTS", "state_at", "SimController", "main"]
+__all__ = ["SCRIPTS", "PARAMETERS", "state_at", "SimController", "main"]
 
 #: name → knots (t s, fold angle deg, airspeed m/s); linear between knots
 SCRIPTS = {
@@ -45,6 +52,46 @@ SCRIPTS = {
         (6.0, 30.0, 12.0),
     ],
 }
+
+
+#: name → (default, allowed values in words, check, meaning).  The defaults are those of
+#: ``config/sim_controller.yaml`` and the table in docs/ros.md §5.
+PARAMETERS = {
+    "script": ("sweep", f"one of {', '.join(SCRIPTS)}", lambda v: v in SCRIPTS,
+               "sweep (about 24 s) or short (about 6 s at 30°, past U_F)"),
+    "rate": (50.0, "a number in (0, 10000]", lambda v: 0 < v <= 1e4,
+             "Hz of fold_angle and airspeed (fold_angle_command: rate / 10)"),
+    "time_scale": (1.0, "a number in (0, 1000]", lambda v: 0 < v <= 1e3,
+                   "> 1 runs the script slower"),
+    "lead": (1.0, "a number in [0, 60]", lambda v: 0 <= v <= 60,
+             "s by which fold_angle_command leads the fold angle"),
+    "publish_joint_states": (False, "true or false", None,
+                             "also publish the hinge as joint_states (joint fold)"),
+    "reliable": (True, "true or false", None,
+                 "reliable publishers (false: best effort, as sensor data)"),
+    "print_period": (1.0, "a number in [0, 3600]", lambda v: 0 <= v <= 3600,
+                     "s between the lines it prints (0 = none)"),
+    "wait_for_envelope": (300.0, "a number in [0, 86400]", lambda v: 0 <= v <= 86400,
+                          "s to wait for the monitor's latched envelope before the script "
+                          "starts (0 = do not wait); then it starts anyway"),
+    "wait_for_monitor": (10.0, "a number in [0, 3600]", lambda v: 0 <= v <= 3600,
+                         "s to wait for a subscriber of fold_angle and airspeed"),
+    "monitor": ("/foldwing_monitor", "a node name", lambda v: v.strip("/") != "",
+                "the monitor whose envelope it waits for"),
+}
+
+
+def check_parameter(name: str, value) -> Optional[str]:
+    """None if ``value`` is valid for parameter ``name``, else the reason (names the
+    parameter and what it accepts).  An integer is accepted for a float parameter."""
+    default, allowed, ok, _ = PARAMETERS[name]
+    if isinstance(default, float) and type(value) is int:
+        value = float(value)
+    if type(value) is not type(default):
+        return f"{name} = {value!r} has the wrong type: it must be {allowed}"
+    if ok is not None and not ok(value):               # also NaN
+        return f"{name} = {value!r} is out of range: it must be {allowed}"
+    return None
 
 
 def state_at(script, t: float) -> tuple[float, float]:
@@ -68,72 +115,75 @@ class SimController:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
 
+        from rcl_interfaces.msg import ParameterDescriptor
+
         self.node = Node("sim_controller")
         n = self.node
-        n.declare_parameter("rate", 50.0)
-        n.declare_parameter("time_scale", 1.0)
-        n.declare_parameter("script", "sweep")
-        n.declare_parameter("publish_joint_states", False)
-        n.declare_parameter("reliable", True)
-        n.declare_parameter("lead", 1.0)
-        n.declare_parameter("print_period", 1.0)
-        n.declare_parameter("wait_for_monitor", 10.0)
-        n.declare_parameter("wait_for_envelope", 0.0)
-        n.declare_parameter("monitor", "/foldwing_monitor")
-        self.rate = float(n.get_parameter("rate").value)
-        self.scale = float(n.get_parameter("time_scale").value)
-        name = n.get_parameter("script").value
-        if name not in SCRIPTS:
-            raise ValueError(f"script = {name!r} is unknown; allowed: {sorted(SCRIPTS)}")
-        self.script = SCRIPTS[name]
-        self.lead = float(n.get_parameter("lead").value)
-        self.print_period = float(n.get_parameter("print_period").value)
+        values = {}
+        for name, (default, allowed, _, meaning) in PARAMETERS.items():
+            # dynamic typing: a wrong type reaches check_parameter, whose reason names it
+            n.declare_parameter(name, default, ParameterDescriptor(
+                description=f"{meaning} ({allowed})", dynamic_typing=True))
+            value = n.get_parameter(name).value
+            reason = check_parameter(name, value)
+            if reason is not None:
+                n.destroy_node()
+                raise ValueError(reason)
+            values[name] = float(value) if isinstance(default, float) else value
+        self.params = values
+        self.rate = values["rate"]
+        self.scale = values["time_scale"]
+        self.script = SCRIPTS[values["script"]]
+        self.lead = values["lead"]
+        self.print_period = values["print_period"]
         qos = (QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-               if n.get_parameter("reliable").value else qos_profile_sensor_data)
+               if values["reliable"] else qos_profile_sensor_data)
         self.Float64, self.JointState = Float64, JointState
         self.pub_fold = n.create_publisher(Float64, "fold_angle", qos)
         self.pub_air = n.create_publisher(Float64, "airspeed", qos)
         self.pub_cmd = n.create_publisher(Float64, "fold_angle_command", qos)
         self.pub_js = (n.create_publisher(JointState, "joint_states", qos)
-                       if n.get_parameter("publish_joint_states").value else None)
+                       if values["publish_joint_states"] else None)
         self.total = duration(self.script) * self.scale
         self.sent = 0
 
-    def wait_for_envelope(self, timeout: float) -> bool:
-        """Wait (up to ``timeout`` s) for the monitor's latched ``envelope``: the
-        script then starts when the monitor can judge it."""
+    def wait_for_envelope(self, timeout: float, stop: threading.Event) -> bool:
+        """Wait (up to ``timeout`` s, or until ``stop``) for the monitor's latched
+        ``envelope``: the script then starts when the monitor can judge it."""
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Float64MultiArray
         got = []
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        topic = self.node.get_parameter("monitor").value.rstrip("/") + "/envelope"
+        topic = self.params["monitor"].rstrip("/") + "/envelope"
         sub = self.node.create_subscription(Float64MultiArray, topic, got.append, qos)
         ex = SingleThreadedExecutor()
         ex.add_node(self.node)
         t0 = time.monotonic()
-        last = 0.0
-        while not got and time.monotonic() - t0 < timeout:
-            ex.spin_once(timeout_sec=0.2)
-            if time.monotonic() - last > 10:
-                last = time.monotonic()
-                print(f"sim_controller: waiting for the monitor's envelope on {topic} "
-                      f"({time.monotonic() - t0:.0f} s)", flush=True)
-        ex.remove_node(self.node)
-        self.node.destroy_subscription(sub)
+        last = -math.inf
+        try:
+            while not got and not stop.is_set() and time.monotonic() - t0 < timeout:
+                if time.monotonic() - last >= 10:
+                    last = time.monotonic()
+                    print(f"sim_controller: waiting for the monitor's envelope on {topic} "
+                          f"({last - t0:.0f} of {timeout:g} s)", flush=True)
+                ex.spin_once(timeout_sec=0.2)
+        finally:
+            ex.remove_node(self.node)
+            self.node.destroy_subscription(sub)
         return bool(got)
 
-    def wait_for_subscribers(self, timeout: float) -> bool:
-        """Wait (up to ``timeout`` s) until something subscribes to both inputs, so
-        discovery does not eat the start of the script."""
+    def wait_for_subscribers(self, timeout: float, stop: threading.Event) -> bool:
+        """Wait (up to ``timeout`` s, or until ``stop``) until something subscribes to
+        both inputs, so discovery does not eat the start of the script."""
         t0 = time.monotonic()
-        while time.monotonic() - t0 < timeout:
+        while time.monotonic() - t0 < timeout and not stop.is_set():
             if (self.pub_fold.get_subscription_count() > 0
                     and self.pub_air.get_subscription_count() > 0):
-                time.sleep(0.2)              # the match is seen by both sides
+                stop.wait(0.2)               # the match is seen by both sides
                 return True
-            time.sleep(0.05)
+            stop.wait(0.05)
         return False
 
     def run(self, stop: threading.Event) -> None:
@@ -168,29 +218,51 @@ class SimController:
 
 
 def main(argv: Optional[list] = None) -> int:
-    import rclpy
-    import rclpy.signals
-    rclpy.init(args=sys.argv if argv is None else argv,
-               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    """Entry point (exit statuses: module doc)."""
+    stopped_by: list = []
     stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *a: stop.set())
-    signal.signal(signal.SIGTERM, lambda *a: stop.set())
-    sim = None
+
+    def on_signal(signum, frame):
+        stopped_by.append(signum)
+        stop.set()
     try:
-        sim = SimController()
-        wait_env = float(sim.node.get_parameter("wait_for_envelope").value)
-        if wait_env > 0 and not sim.wait_for_envelope(wait_env):
-            print(f"sim_controller: no envelope from the monitor after {wait_env:g} s; "
-                  f"starting anyway", flush=True)
-        sim.wait_for_subscribers(float(sim.node.get_parameter("wait_for_monitor").value))
-        sim.run(stop)
-        print(f"sim_controller: script finished ({sim.sent} samples)", flush=True)
-    finally:
-        if sim is not None:
-            sim.node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+        import rclpy
+        import rclpy.signals
+        try:
+            rclpy.init(args=sys.argv if argv is None else argv,
+                       signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        except RuntimeError as exc:            # RCLError: malformed --ros-args
+            why = str(exc).removeprefix("failed to initialize rcl: ").split(". Error:")[0]
+            print(f"sim_controller: invalid arguments: {why}", file=sys.stderr, flush=True)
+            return 2
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        sim = None
+        try:
+            sim = SimController()
+            wait_env = sim.params["wait_for_envelope"]
+            if wait_env > 0 and not sim.wait_for_envelope(wait_env, stop) and not stop.is_set():
+                print(f"sim_controller: no envelope from the monitor after {wait_env:g} s; "
+                      f"starting anyway", flush=True)
+            sim.wait_for_subscribers(sim.params["wait_for_monitor"], stop)
+            sim.run(stop)
+            if not stop.is_set():
+                print(f"sim_controller: script finished ({sim.sent} samples)", flush=True)
+        finally:
+            if sim is not None:
+                sim.node.destroy_node()
+            if rclpy.ok():
+                rclpy.shutdown()
+    except ValueError as exc:                  # an invalid parameter: one line
+        print(f"sim_controller: invalid parameter: {exc}", file=sys.stderr, flush=True)
+        return 2
+    except KeyboardInterrupt:                  # Ctrl-C before the handler is installed
+        stopped_by.append(signal.SIGINT)
+    except BrokenPipeError:                    # stdout is a closed pipe
+        from foldwing_core.entry import silence_stdout
+        silence_stdout()
+        return 141
+    return 128 + stopped_by[0] if stopped_by else 0
 
 
 if __name__ == "__main__":
