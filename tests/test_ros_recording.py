@@ -161,6 +161,42 @@ def test_replay_ok_and_detects_tampering(session, setup, tmp_path):
     assert "MISMATCH" in r.stdout and "damping_margin" in r.stdout and "REPLAY FAILED" in r.stdout
 
 
+def test_recover_refuses_the_live_session(setup):
+    """``foldwing mcap recover`` on the session file the running monitor is writing
+    (issue 14, item 8): status 75 with one line, the file neither renamed nor copied;
+    everything the node records afterwards is in that file when it stops."""
+    s = setup
+    probe = s["probe"]
+    d = s["base"] / "live"
+    d.mkdir()
+    mon = start_monitor(_params(s, **{"recording.enabled": True,
+                                      "recording.directory": str(d)}),
+                        s["env"], str(s["base"] / "monitor_live.log"))
+    try:
+        probe.clear()
+        _wait_ready(probe, mon)
+        probe.feed(math.radians(30), 12.0)
+        (f,) = list(d.glob("foldwing_*.mcap"))
+        assert probe.wait_for(lambda: sum(1 for _ in read_session(str(f))) > 50, 15)
+        ino = f.stat().st_ino
+        r = subprocess.run([sys.executable, "-m", "foldwing_core", "mcap", "recover", str(f)],
+                           env=s["env"], capture_output=True, text=True, timeout=60)
+        t_refused = time.time_ns()
+        assert r.returncode == 75 and r.stdout == "", r.stdout + r.stderr
+        assert r.stderr.count("\n") == 1 and "still being written" in r.stderr
+        assert os.listdir(d) == [f.name] and f.stat().st_ino == ino
+        probe.feed(math.radians(30), 13.0)             # recorded after the refusal
+        assert probe.wait_for(lambda: probe.check()[1]["airspeed_mps"] == 13.0, 10)
+        time.sleep(1.0)
+    finally:
+        probe.feed(None)
+        rc = stop_process(mon)
+    assert rc == 0 and is_complete(str(f)) and os.listdir(d) == [f.name]
+    later = [m for m in read_session(str(f))
+             if m.topic == "/airspeed" and m.log_time > t_refused]
+    assert len(later) >= 25 and {m.msg.data for m in later} >= {13.0}
+
+
 KILL_SEED = 20261213          # fixed: the same kill moments every run (printed on failure)
 
 
