@@ -37,10 +37,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
 import os
 import shutil
+import signal
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Iterator, Optional
@@ -401,6 +404,35 @@ def _close(a: float, b: float, rtol: float) -> bool:
     return abs(a - b) <= rtol * max(1.0, abs(a), abs(b))
 
 
+def _build_envelope(wing, aero: str, grid, workers: int):
+    """The envelope, built in spawned workers that ignore SIGINT: a Ctrl-C at the
+    terminal goes to the whole process group, and each worker would print a traceback
+    (even while still importing, before any initializer could act).  They inherit
+    SIG_IGN, set while they are spawned; SIGINT is blocked meanwhile, so that one
+    arriving then is not lost but raised here when unblocked (Linux keeps a blocked
+    signal pending even while ignored).  On any exception the workers are stopped."""
+    from .envelope import EnvelopeBuild
+    build = None
+    main = threading.current_thread() is threading.main_thread()
+    if main:
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        try:
+            build = EnvelopeBuild(wing, aero, grid, workers)
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, handler)
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        return build.result()
+    except BaseException:
+        if build is not None:
+            build.cancel()
+        for proc in multiprocessing.active_children():
+            proc.terminate()
+        raise
+
+
 class _Envelopes:
     """Envelopes by key: from the cache, or rebuilt from the recorded document."""
 
@@ -410,8 +442,7 @@ class _Envelopes:
         self.sources: list = []
 
     def get(self, key: str, doc: dict):
-        from .envelope import (EnvelopeBuild, Grid, envelope_key, load_cached, save_cached,
-                               wing_from_key)
+        from .envelope import Grid, envelope_key, load_cached, save_cached, wing_from_key
         if key in self._by_key:
             return self._by_key[key]
         wing = wing_from_key(doc["wing"])
@@ -423,7 +454,7 @@ class _Envelopes:
             src = "cache"
         if env is None:
             t = time.monotonic()
-            env = EnvelopeBuild(wing, doc["aero"], grid, self.workers).result()
+            env = _build_envelope(wing, doc["aero"], grid, self.workers)
             src = f"rebuilt from the core in {time.monotonic() - t:.1f} s"
             if self.cache_dir and not self.rebuild:
                 try:

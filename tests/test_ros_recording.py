@@ -161,6 +161,30 @@ def test_replay_ok_and_detects_tampering(session, setup, tmp_path):
     assert "MISMATCH" in r.stdout and "damping_margin" in r.stdout and "REPLAY FAILED" in r.stdout
 
 
+def test_replay_ctrl_c_at_the_terminal(session, setup):
+    """Ctrl-C at a terminal reaches the whole process group: ``foldwing replay --rebuild``
+    interrupted while its envelope workers start (and later, while they compute) ends
+    with status 130, nothing on stderr (no worker traceback), and no worker left."""
+    from foldwing_ros.testing import children
+    for delay in (0.0, 1.5):
+        p = subprocess.Popen([sys.executable, "-m", "foldwing_core", "replay", session,
+                              "--rebuild", "--cache-dir", str(setup["base"] / "no_cache")],
+                             env=setup["env"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, start_new_session=True)
+        t_end = time.monotonic() + 60
+        while len(children(p.pid)) < 3 and p.poll() is None and time.monotonic() < t_end:
+            time.sleep(0.005)                  # resource tracker + 2 workers
+        kids = children(p.pid)
+        time.sleep(delay)
+        os.killpg(p.pid, signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+        assert len(kids) >= 3 and (p.returncode, err) == (130, ""), (delay, err[-2000:])
+        t_end = time.monotonic() + 10
+        while any(os.path.exists(f"/proc/{k}") for k in kids) and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert not any(os.path.exists(f"/proc/{k}") for k in kids), delay
+
+
 def test_recover_refuses_the_live_session(setup):
     """``foldwing mcap recover`` on the session file the running monitor is writing
     (issue 14, item 8): status 75 with one line, the file neither renamed nor copied;
@@ -174,6 +198,7 @@ def test_recover_refuses_the_live_session(setup):
                         s["env"], str(s["base"] / "monitor_live.log"))
     try:
         probe.clear()
+        probe.forget("envelope")                       # latched by an earlier monitor
         _wait_ready(probe, mon)
         probe.feed(math.radians(30), 12.0)
         (f,) = list(d.glob("foldwing_*.mcap"))
