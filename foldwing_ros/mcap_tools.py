@@ -50,8 +50,8 @@ from typing import Iterator, Optional
 
 import numpy as np
 
-__all__ = ["recover", "RecoverResult", "BeingWrittenError", "being_written", "read_session", "replay", "ReplayReport", "main",
-           "recover_main", "replay_main", "is_complete"]
+__all__ = ["recover", "RecoverResult", "BeingWrittenError", "being_written", "read_session",
+           "replay", "ReplayReport", "main", "recover_main", "replay_main", "is_complete"]
 
 MAGIC = b"\x89MCAP0\r\n"
 #: ``recover`` of a file that is still being written, in place (sysexits EX_TEMPFAIL)
@@ -179,7 +179,7 @@ def recover(path: str, output: Optional[str] = None, force: bool = False,
     res = RecoverResult(path, output or path, complete, live)
     if complete and not force:
         res.messages = sum(1 for _ in read_session(path))
-        if output is not None and os.path.abspath(output) != os.path.abspath(path):
+        if output is not None:
             shutil.copy2(path, output)
         return res
     out_dir = os.path.dirname(os.path.abspath(output or path))

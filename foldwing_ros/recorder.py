@@ -45,16 +45,15 @@ class _File:
     recover`` refuses to rewrite a locked file in place (it would move a file that is
     still being written).  The kernel drops the lock when the file is closed or the
     process dies, even by ``kill -9``; the fd is not inherited (spawned children).
-    ``locked`` is False on a file system without locks: recording goes on."""
+    On a file system without locks it records unlocked."""
 
     def __init__(self, path: str):
         self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self.pos = 0
         try:
             fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            self.locked = True
-        except OSError:
-            self.locked = False
+        except OSError:                  # no locks here: recording matters more
+            pass
 
     def write(self, b) -> int:
         view = memoryview(b)

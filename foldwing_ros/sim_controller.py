@@ -17,8 +17,8 @@ that they agree).  By default it waits up to 300 s for the monitor's latched
 first sample.
 
 Exit status: 0 when the script ran to its end; 2 for an invalid parameter or
-malformed ``--ros-args`` (one line on stderr); 130 on SIGINT (Ctrl-C) and 143 on SIGTERM, silently, at any
-moment; 141, silently, when its stdout is a closed pipe.
+malformed ``--ros-args`` (one line on stderr); silently, at any moment, 130 on
+SIGINT (Ctrl-C), 143 on SIGTERM, and 141 when its stdout is a closed pipe.
 """
 from __future__ import annotations
 
@@ -110,12 +110,11 @@ class SimController:
     """The node (created lazily so :func:`state_at` needs no rclpy)."""
 
     def __init__(self):
+        from rcl_interfaces.msg import ParameterDescriptor
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64
-
-        from rcl_interfaces.msg import ParameterDescriptor
 
         self.node = Node("sim_controller")
         n = self.node
@@ -259,9 +258,9 @@ def main(argv: Optional[list] = None) -> int:
     except KeyboardInterrupt:                  # Ctrl-C before the handler is installed
         stopped_by.append(signal.SIGINT)
     except BrokenPipeError:                    # stdout is a closed pipe
-        from foldwing_core.entry import silence_stdout
+        from foldwing_core.entry import EXIT_BROKEN_PIPE, silence_stdout
         silence_stdout()
-        return 141
+        return EXIT_BROKEN_PIPE
     return 128 + stopped_by[0] if stopped_by else 0
 
 
