@@ -408,13 +408,17 @@ def _build_envelope(wing, aero: str, grid, workers: int):
     """The envelope, built in spawned workers that ignore SIGINT: a Ctrl-C at the
     terminal goes to the whole process group, and each worker would print a traceback
     (even while still importing, before any initializer could act).  They inherit
-    SIG_IGN, set while they are spawned; SIGINT is blocked meanwhile, so that one
-    arriving then is not lost but raised here when unblocked (Linux keeps a blocked
-    signal pending even while ignored).  On any exception the workers are stopped."""
+    SIG_IGN, set while they are spawned (a few ms).  SIGINT is blocked meanwhile, so
+    that one arriving then is raised here when unblocked (Linux keeps a blocked signal
+    pending even while ignored), unless another thread that does not block it takes
+    it first (OpenBLAS threads, when OPENBLAS_NUM_THREADS is not 1): then that Ctrl-C
+    is lost and the replay goes on.  On any exception the workers are stopped."""
+    from multiprocessing import resource_tracker
     from .envelope import EnvelopeBuild
     build = None
     main = threading.current_thread() is threading.main_thread()
     if main:
+        resource_tracker.ensure_running()      # starting, it would unblock SIGINT again
         mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:

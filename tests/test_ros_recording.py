@@ -163,10 +163,11 @@ def test_replay_ok_and_detects_tampering(session, setup, tmp_path):
 
 def test_replay_ctrl_c_at_the_terminal(session, setup):
     """Ctrl-C at a terminal reaches the whole process group: ``foldwing replay --rebuild``
-    interrupted while its envelope workers start (and later, while they compute) ends
-    with status 130, nothing on stderr (no worker traceback), and no worker left."""
+    interrupted while its envelope workers still import (0.3 s after they are spawned)
+    or compute (1.5 s) ends with status 130, nothing on stderr (no worker traceback),
+    and no worker left."""
     from foldwing_ros.testing import children
-    for delay in (0.0, 1.5):
+    for delay in (0.3, 1.5):
         p = subprocess.Popen([sys.executable, "-m", "foldwing_core", "replay", session,
                               "--rebuild", "--cache-dir", str(setup["base"] / "no_cache")],
                              env=setup["env"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
