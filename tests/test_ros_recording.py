@@ -161,6 +161,68 @@ def test_replay_ok_and_detects_tampering(session, setup, tmp_path):
     assert "MISMATCH" in r.stdout and "damping_margin" in r.stdout and "REPLAY FAILED" in r.stdout
 
 
+def test_replay_ctrl_c_at_the_terminal(session, setup):
+    """Ctrl-C at a terminal reaches the whole process group: ``foldwing replay --rebuild``
+    interrupted while its envelope workers still import (0.3 s after they are spawned)
+    or compute (1.5 s) ends with status 130, nothing on stderr (no worker traceback),
+    and no worker left."""
+    from foldwing_ros.testing import children
+    for delay in (0.3, 1.5):
+        p = subprocess.Popen([sys.executable, "-m", "foldwing_core", "replay", session,
+                              "--rebuild", "--cache-dir", str(setup["base"] / "no_cache")],
+                             env=setup["env"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, start_new_session=True)
+        t_end = time.monotonic() + 60
+        while len(children(p.pid)) < 3 and p.poll() is None and time.monotonic() < t_end:
+            time.sleep(0.005)                  # resource tracker + 2 workers
+        kids = children(p.pid)
+        time.sleep(delay)
+        os.killpg(p.pid, signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+        assert len(kids) >= 3 and (p.returncode, err) == (130, ""), (delay, err[-2000:])
+        t_end = time.monotonic() + 10
+        while any(os.path.exists(f"/proc/{k}") for k in kids) and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert not any(os.path.exists(f"/proc/{k}") for k in kids), delay
+
+
+def test_recover_refuses_the_live_session(setup):
+    """``foldwing mcap recover`` on the session file the running monitor is writing
+    (issue 14, item 8): status 75 with one line, the file neither renamed nor copied;
+    everything the node records afterwards is in that file when it stops."""
+    s = setup
+    probe = s["probe"]
+    d = s["base"] / "live"
+    d.mkdir()
+    mon = start_monitor(_params(s, **{"recording.enabled": True,
+                                      "recording.directory": str(d)}),
+                        s["env"], str(s["base"] / "monitor_live.log"))
+    try:
+        probe.clear()
+        probe.forget("envelope")                       # latched by an earlier monitor
+        _wait_ready(probe, mon)
+        probe.feed(math.radians(30), 12.0)
+        (f,) = list(d.glob("foldwing_*.mcap"))
+        assert probe.wait_for(lambda: sum(1 for _ in read_session(str(f))) > 50, 15)
+        ino = f.stat().st_ino
+        r = subprocess.run([sys.executable, "-m", "foldwing_core", "mcap", "recover", str(f)],
+                           env=s["env"], capture_output=True, text=True, timeout=60)
+        t_refused = time.time_ns()
+        assert r.returncode == 75 and r.stdout == "", r.stdout + r.stderr
+        assert r.stderr.count("\n") == 1 and "still being written" in r.stderr
+        assert os.listdir(d) == [f.name] and f.stat().st_ino == ino
+        probe.feed(math.radians(30), 13.0)             # recorded after the refusal
+        assert probe.wait_for(lambda: probe.check()[1]["airspeed_mps"] == 13.0, 10)
+        time.sleep(1.0)
+    finally:
+        probe.feed(None)
+        rc = stop_process(mon)
+    assert rc == 0 and is_complete(str(f)) and os.listdir(d) == [f.name]
+    later = [m for m in read_session(str(f))
+             if m.topic == "/airspeed" and m.log_time > t_refused]
+    assert len(later) >= 25 and {m.msg.data for m in later} >= {13.0}
+
+
 KILL_SEED = 20261213          # fixed: the same kill moments every run (printed on failure)
 
 
