@@ -29,9 +29,9 @@ from scipy.optimize import brentq
 from .aero import check_model
 from .boundary import characteristic, characteristic_tm
 from .budget import budgeted
-from .loci import Loci, loci
+from .loci import Loci, _static_root, _upper, loci
 from .params import Wing
-from .solve import _check_n, refine_many
+from .solve import quiet, _check_n, _newton
 
 __all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed"]
 
@@ -125,6 +125,10 @@ def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
     return brentq(g, us[i], us[i + 1], xtol=1e-12 * us[i + 1], rtol=1e-14)
 
 
+def _is_real(e) -> bool:
+    return bool(abs(e.imag) <= NEUTRAL * abs(e))
+
+
 def _axis_extremum(wing, U, w0, ref):
     """Stationary point ω* (rad/s) near ``w0`` of g(ω) = F(iω; U)·e^{-ref},
     real on the axis for the steady model, and g(ω*).  Newton on g' with
@@ -208,19 +212,28 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float, rows
             off = abs(eb.real - ea.real) + 1e-3 * abs(eb)
             starts += [complex(off, start.imag), complex(-off, start.imag)]
         # every start in one vectorised Newton; prefer a converged unstable root
-        rs = refine_many(wing, aero, U, starts, atol=atol)
-        es = np.array([r.eta if r.eta.imag >= 0 else r.eta.conjugate() for r in rs])
-        conv = np.array([r.converged for r in rs])
+        sq = aero == "steady"           # Newton on s = η², as the tracker (loci.py)
+        z0 = np.array(starts) ** 2 if sq else np.array(starts)
+        z, conv, *_ = _newton(wing, aero, U, z0, atol=atol * (abs(ea) + abs(eb)) if sq else atol,
+                              squared=sq)
+        es = _upper(z, sq)
         unstable = _state(es, aero) == 1
-        for pick in (conv & unstable, conv, np.ones(len(rs), bool)):
+        for pick in (conv & unstable, conv, np.ones(len(es), bool)):
             if pick.any():
                 j = int(np.argmax(pick))
                 return es[j], bool(conv[j])
 
-    if aero == "steady":
-        hit = _coalescence(wing, Ua, ea, Ub, eb, *rows) if rows else None
+    static = _is_real(ea) or _is_real(eb)
+    if aero == "steady" and not static and rows:
+        hit = _coalescence(wing, Ua, ea, Ub, eb, *rows)
         if hit is not None:
             return hit
+    if static or aero == "steady":
+        # a real root through η = 0 (steady: s through 0, also where the pair
+        # came down to the real axis within the step): exact where F(0; U) = 0
+        U = _static_root(wing, Ua, Ub)
+        if U is not None:
+            return U, 0j, True
     lo, hi = Ua, Ub
     clean = (ea.real < -NEUTRAL * abs(ea)) if rising else (ea.real > NEUTRAL * abs(ea))
     if clean and aero != "steady":
@@ -243,6 +256,7 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float, rows
 
 
 @budgeted
+@quiet
 def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
             du: float | None = None, first_only: bool = False) -> FlutterResult:
     """Flutter or divergence speed of ``wing`` with model ``aero`` up to ``u_max`` m/s.
@@ -301,11 +315,20 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
 
     for k in range(n_modes):
         st = _state(eta[:, k], aero)
+        st[np.isnan(eta[:, k])] = -1       # exited into the branch cut: a stable static root
         onset = None
         if st[1] == 1:
             from_zero.append(k)
             onset = (0.0, eta[0, k])
         for i in range(1, len(speeds)):
+            if k in lc.exits and np.isnan(eta[i, k]) and not np.isnan(eta[i - 1, k]):
+                # the mode left through η = 0 at an exact static speed (loci.py)
+                if onset is not None:
+                    intervals.append(Interval(k, float(onset[0]), lc.exits[k],
+                                              float(onset[1].imag / (2 * math.pi))))
+                    onset_eta[(k, float(onset[0]))] = onset[1]
+                    onset = None
+                continue
             if st[i] == 1 and st[i - 1] != 1 and i > 1:
                 U, e, c = crossing(i, k, True)
                 ok &= c

@@ -18,10 +18,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .aero import check_model
+from scipy.optimize import brentq
+
+from .boundary import characteristic_tm
 from .budget import SolverTimeout, budgeted
 from .modes import _signature_near_root, end_states
 from .params import Wing
-from .solve import SolverError, _check_n, _check_speed, _newton, eigenvalues, still_air_roots
+from .solve import quiet, SolverError, _check_n, _check_speed, _newton, eigenvalues, still_air_roots
 
 __all__ = ["Loci", "loci", "Tracker"]
 
@@ -37,7 +40,9 @@ class Loci:
     on the real axis) both report the upper root of that pair.
 
     ``converged[i, k]`` is False where Newton did not reach the tolerance (the
-    value is then the last iterate).  ``steps`` counts accepted continuation
+    value is then the last iterate).  ``exits`` maps a mode of the unsteady
+    model that left through η = 0 into the branch cut of D (η < 0, where it is
+    no longer a root of F) to that speed, m/s; its η is nan from there on.  ``steps`` counts accepted continuation
     steps and ``halvings`` rejected ones.
     """
     aero: str
@@ -46,6 +51,7 @@ class Loci:
     converged: np.ndarray
     steps: int = 0
     halvings: int = 0
+    exits: dict = field(default_factory=dict)
 
     @property
     def frequency(self) -> np.ndarray:
@@ -63,56 +69,107 @@ def _mac(a, b):
     return abs(np.vdot(a, b)) ** 2
 
 
+def _upper(z, squared):
+    """η in the upper half-plane from the tracked unknown z (η, or s = η²):
+    a mode continued into Im η < 0 is reported as its conjugate (the root
+    the paper plots); for the steady model η = √s, the root of the pair ±√s
+    with Im η ≥ 0 (Re η ≥ 0 for a real pair)."""
+    eta = np.sqrt(z) if squared else np.asarray(z, dtype=complex)
+    if squared:
+        return np.where(eta.imag < 0, -eta, eta)
+    return np.where(eta.imag < 0, eta.conj(), eta)
+
+
+def _static_root(wing, Ua, Ub):
+    """U in (Ua, Ub] with F(0; U) = 0 (a real root through η = 0), or None.
+    F(0; U) is the same for all three models (model.md §7)."""
+    f = characteristic_tm(wing, "steady", 0.0, np.array([Ua, Ub]))
+    if np.cos(f[0].imag) * np.cos(f[1].imag) >= 0:
+        return None
+
+    def g(u):
+        v = characteristic_tm(wing, "steady", 0.0, u)[0]
+        return math.cos(v.imag) * math.exp(max(min(v.real - f[0].real, 600.0), -600.0))
+    return brentq(g, Ua, Ub, xtol=1e-12 * Ub, rtol=1e-14)
+
+
 @dataclass
 class Tracker:
-    """Continuation state of ``n`` modes; :meth:`advance` moves it to a new speed."""
+    """Continuation state of ``n`` modes; :meth:`advance` moves it to a new speed.
+
+    The unknown ``z`` of mode k is its eigenvalue η, or for the steady model
+    s = η² (``squared``): the undamped steady F is a function of η² alone, so
+    each mode is one simple root s whose pair ±√s the η-plane would show as
+    two roots — which, past divergence, crowd η = 0 as four (model.md §7).
+    ``exits`` maps a mode of the unsteady model that left through η = 0 into
+    the branch cut of D (no longer a root of F) to the speed it did so.
+    """
     wing: Wing
     aero: str
     U: float
-    eta: np.ndarray
+    z: np.ndarray
     sig: list
     U_prev: float | None = None
-    eta_prev: np.ndarray | None = None
+    z_prev: np.ndarray | None = None
     U_prev2: float | None = None
-    eta_prev2: np.ndarray | None = None
+    z_prev2: np.ndarray | None = None
     steps: int = 0
     halvings: int = 0
     reseeds: int = 0
     converged: np.ndarray = field(default=None)
-    eta0_scale: float = 1.0          # |η| of the lowest still-air mode, rad/s
+    z0_scale: float = 1.0            # |z| of the lowest still-air mode (rad/s, or its square)
+    exits: dict = field(default_factory=dict)
+
+    @property
+    def squared(self) -> bool:
+        return self.aero == "steady"
+
+    @property
+    def eta(self) -> np.ndarray:
+        """η (rad/s) per mode, Im η ≥ 0; nan for a mode that exited."""
+        out = _upper(self.z, self.squared)
+        for k in self.exits:
+            out[k] = complex("nan")
+        return out
 
     @classmethod
     def from_still_air(cls, wing: Wing, aero: str, n: int) -> "Tracker":
-        eta = 1j * still_air_roots(wing, aero, n)
+        omega = still_air_roots(wing, aero, n)
+        eta = 1j * omega
         sig = list(end_states(wing, aero, 0.0, eta)[0])
-        return cls(wing, aero, 0.0, eta, sig, converged=np.ones(n, bool),
-                   eta0_scale=float(abs(eta[0])))
+        z = -(omega ** 2) + 0j if aero == "steady" else eta
+        return cls(wing, aero, 0.0, z, sig, converged=np.ones(n, bool),
+                   z0_scale=float(abs(z[0])))
 
     def _predict(self, U):
         """Quadratic extrapolation through the last three accepted points
-        (secant with two, constant with one); a mode just through a
-        coalescence (square-root branch) is caught by the step control."""
+        (secant with two, constant with one); linear while a mode is within
+        a step of a real-axis collision, whose square-root branch a parabola
+        extrapolates wildly (the step control catches what is left)."""
         if self.U_prev is None:
-            return self.eta.copy()
-        lin = self.eta + (self.eta - self.eta_prev) / (self.U - self.U_prev) * (U - self.U)
+            return self.z.copy()
+        lin = self.z + (self.z - self.z_prev) / (self.U - self.U_prev) * (U - self.U)
         if self.U_prev2 is None or not self.converged.all():
             return lin
         u0, u1, u2 = self.U, self.U_prev, self.U_prev2
-        e0, e1, e2 = self.eta, self.eta_prev, self.eta_prev2
-        return (e0 * (U - u1) * (U - u2) / ((u0 - u1) * (u0 - u2))
+        e0, e1, e2 = self.z, self.z_prev, self.z_prev2
+        quad = (e0 * (U - u1) * (U - u2) / ((u0 - u1) * (u0 - u2))
                 + e1 * (U - u0) * (U - u2) / ((u1 - u0) * (u1 - u2))
                 + e2 * (U - u0) * (U - u1) / ((u2 - u0) * (u2 - u1)))
+        real = [np.abs(e.imag) <= 1e-9 * np.abs(e) for e in (e0, e1, e2)]
+        kink = (real[0] != real[1]) | (real[1] != real[2])
+        return np.where(kink, lin, quad)
 
-    def _gaps(self, eta):
+    def _gaps(self, z):
         """Distance from each mode to its nearest neighbour or its own mirror image."""
-        n = len(eta)
+        n = len(z)
         gaps = np.empty(n)
         for k in range(n):
-            others = [abs(eta[k] - eta[j]) for j in range(n) if j != k]
-            if abs(eta[k].imag) > 1e-9 * abs(eta[k]):       # a real root is its own mirror
-                others.append(2 * abs(eta[k].imag))
-            gaps[k] = min(others) if others else abs(eta[k])
-        return np.maximum(gaps, 1e-6 * np.abs(eta).max())
+            others = [abs(z[k] - z[j]) for j in range(n) if j != k and np.isfinite(z[j])]
+            if abs(z[k].imag) > 1e-9 * abs(z[k]):       # a real root is its own mirror
+                others.append(2 * abs(z[k].imag))
+            gaps[k] = min(others) if others else abs(z[k])
+        return np.maximum(gaps, 1e-6 * np.nanmax(np.abs(z)))
 
     def _try(self, U, pred, starts=None, strict=True, base=None):
         """Newton for every mode from ``starts`` — or, given a previous trial
@@ -121,42 +178,55 @@ class Tracker:
         prediction and correlated with its previous shape).
 
         Newton gets NEWTON_ITER iterations: two suffice from a good
-        prediction, but near crowded roots (the steady model at divergence)
-        it converges slowly, and fewer iterations make the step control
-        creep (measured: with 10, the steady locus at ψ = 55° ran past 20 s)."""
+        prediction; more let a creeping step control recover (measured: with
+        10, the steady locus at ψ = 55° ran past 20 s)."""
         starts = pred if starts is None else starts
+        live = np.array([k not in self.exits for k in range(len(pred))])
         if base is None:
-            solve = np.arange(len(pred))
-            eta, conv, sig = np.empty(len(pred), complex), np.empty(len(pred), bool), [None] * len(pred)
+            solve = np.nonzero(live)[0]
+            z, conv, sig = pred.copy(), ~live, list(self.sig)
         else:
-            solve = np.nonzero(~base[2])[0]
-            eta, conv, sig = base[0].copy(), base[1].copy(), list(base[3])
-        atol = 1e-10 * abs(self.eta0_scale)
+            solve = np.nonzero(~base[2] & live)[0]
+            z, conv, sig = base[0].copy(), base[1].copy(), list(base[3])
+        atol = 1e-10 * abs(self.z0_scale)
         e, c, _, _, D, S = _newton(self.wing, self.aero, U, starts[solve],
-                                   maxiter=NEWTON_ITER, atol=atol)
-        eta[solve], conv[solve] = e, c
+                                   maxiter=NEWTON_ITER, atol=atol, squared=self.squared,
+                                   floor=max(1e-3, 1e-6 * self.z0_scale))
+        z[solve], conv[solve] = e, c
         # the signature from the last Newton evaluation, within one step of the root
         for k, q in zip(solve, _signature_near_root(D, S)):
             sig[k] = q
         gaps = self._gaps(pred)
-        move = np.abs(eta - pred)
-        ok = conv & ((move <= 0.5 * gaps) | (not strict))
-        # two modes on one root collide.  (Two modes on the two roots of one
-        # conjugate pair are legitimate: two real roots merge into such a pair.)
-        for i in range(len(eta)):
+        move = np.abs(z - pred)
+        ok = conv & ((move <= 0.5 * gaps) | (not strict) | ~live)
+        # two modes on one root collide.  Two modes on the two roots of one
+        # conjugate pair are legitimate only if they were that pair, or both
+        # real, before: two real roots (steady: two real s) merge into a pair
+        was_real = np.abs(self.z.imag) <= 1e-9 * np.abs(self.z)
+        for i in np.nonzero(live)[0]:
             for j in range(i):
-                if abs(eta[i] - eta[j]) <= 1e-7 * abs(eta[i]):
+                if not live[j]:
+                    continue
+                tol = 1e-7 * abs(z[i])
+                same = abs(z[i] - z[j]) <= tol
+                was_pair = (was_real[i] and was_real[j]) or (
+                    abs(self.z[i] - self.z[j].conjugate()) <= 1e-6 * abs(self.z[i]))
+                mirror = (abs(z[i] - z[j].conjugate()) <= tol
+                          and abs(z[i].imag) > 1e-9 * abs(z[i]) and not was_pair)
+                if same or mirror:
                     ok[i] = ok[j] = False
+        z[~live] = complex("nan")
         if ok.all() and strict:
-            for k in range(len(eta)):
+            for k in solve:
                 if _mac(sig[k], self.sig[k]) < 0.8 and move[k] > 1e-3 * gaps[k]:
                     ok[k] = False
-        return eta, conv, ok, sig
+        return z, conv, ok, sig
 
     def _split(self, U, pred, trial):
         """Restart the modes ``trial`` failed off their line of collision (a
         pair meeting on the imaginary axis leaves it as ±σ + iω; one meeting on
-        the real axis as σ ± iω); the accepted modes are kept."""
+        the real axis — or, steady, two real s — as σ ± iω); the accepted
+        modes are kept."""
         bad = np.nonzero(~trial[2])[0]
         gaps = self._gaps(pred)
         for direction in (1.0, 1j):
@@ -171,33 +241,60 @@ class Tracker:
                     return out
         return None
 
+    def _exit(self, U, trial):
+        """Unsteady model: a real root η > 0 that reaches η = 0 enters the
+        branch cut of D(η̄) on η < 0 and is no longer a root of F.  Where a
+        failed mode was real and F(0; U) changed sign since the last point,
+        record the exit at that exact speed; True if any mode exited."""
+        if self.aero != "unsteady":
+            return False
+        U_star = None
+        for k in np.nonzero(~trial[2])[0]:
+            zk = self.z[k]
+            if k in self.exits or not (zk.real > 0 and abs(zk.imag) <= 1e-9 * abs(zk)):
+                continue
+            if U_star is None:
+                U_star = _static_root(self.wing, self.U, U)
+                if U_star is None:
+                    return False
+            self.exits[int(k)] = float(U_star)
+        return U_star is not None
+
     def _reseed(self, U, pred, trial):
         """Give modes that continuation lost (Newton failed, or they collided
         with another mode) the unclaimed roots of a global search nearest to
         their predictions.  Returns the repaired trial, or None."""
-        eta, conv, ok, _ = trial
+        z, conv, ok, _ = trial
         try:
             cands = list(eigenvalues(self.wing, self.aero, U, len(pred) + 4))
         except SolverTimeout:
             raise
         except (SolverError, ValueError):
             return None
-        eta = eta.copy()
+        z = z.copy()
+        if self.squared:                 # ±η are one root s
+            cands = [c * c for c in cands]
+        cands = [c for i, c in enumerate(cands)
+                 if all(abs(c - q) > 1e-7 * abs(c) for q in cands[:i])]
 
         def same(a, b):
             return abs(a - b) <= 1e-7 * max(abs(a), 1e-300)
-        free = [c for c in cands if not any(same(c, eta[k]) for k in np.nonzero(ok)[0])]
-        for k in np.nonzero(~ok)[0]:
+        live = [k for k in range(len(z)) if k not in self.exits]
+        free = [c for c in cands if not any(same(c, z[k]) for k in live if ok[k])]
+        for k in live:
+            if ok[k]:
+                continue
             if not free:
                 return None
             # a candidate or its conjugate, whichever continues the mode
             opts = [(abs(c - pred[k]), i, c) for i, c in enumerate(free)]
             opts += [(abs(c.conjugate() - pred[k]), i, c.conjugate()) for i, c in enumerate(free)]
             _, i, c = min(opts, key=lambda t: t[0])
-            eta[k] = c
+            z[k] = c
             free.pop(i)
+        eta = np.sqrt(z) if self.squared else z
         sig = list(end_states(self.wing, self.aero, U, eta)[0])
-        return eta, np.ones(len(eta), bool), np.ones(len(eta), bool), sig
+        return z, np.ones(len(z), bool), np.ones(len(z), bool), sig
 
     def advance(self, U_target: float, h_max: float):
         """Continue every mode to ``U_target`` (m/s) with steps ≤ ``h_max``.
@@ -216,6 +313,10 @@ class Tracker:
                 trial = self._try(U, pred)
                 if not trial[2].all():
                     trial = self._split(U, pred, trial) or trial
+                if not trial[2].all() and self._exit(U, trial):
+                    trial = self._try(U, pred, base=trial)
+                    if not trial[2].all():
+                        trial = self._split(U, pred, trial) or trial
                 if trial[2].all() or h <= h_min:
                     break
                 h *= 0.5
@@ -223,10 +324,10 @@ class Tracker:
             if not trial[2].all():
                 trial = self._reseed(U, pred, trial) or trial
                 self.reseeds += 1
-            eta, conv, ok, sig = trial
-            self.U_prev2, self.eta_prev2 = self.U_prev, self.eta_prev
-            self.U_prev, self.eta_prev = self.U, self.eta
-            self.U, self.eta, self.sig, self.converged = U, eta, sig, conv & ok
+            z, conv, ok, sig = trial
+            self.U_prev2, self.z_prev2 = self.U_prev, self.z_prev
+            self.U_prev, self.z_prev = self.U, self.z
+            self.U, self.z, self.sig, self.converged = U, z, sig, conv & ok
             self.steps += 1
             h = min(2.0 * h, h_max) if ok.all() else h_max / 16
         self._h = h
@@ -234,6 +335,7 @@ class Tracker:
 
 
 @budgeted
+@quiet
 def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = None,
          stop=None) -> Loci:
     """Track the first ``n_modes`` still-air modes over ``speeds`` (m/s, ascending, ≥ 0).
@@ -259,9 +361,9 @@ def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = 
         eta = tr.advance(U, h_max)
         # a mode may be continued through the real axis into Im η < 0; its
         # conjugate is the root in the upper half-plane that the paper plots
-        out[i] = np.where(eta.imag < 0, eta.conj(), eta)
+        out[i] = eta
         conv[i] = tr.converged
         if stop is not None and stop(out[:i + 1]):
             speeds, out, conv = speeds[:i + 1], out[:i + 1], conv[:i + 1]
             break
-    return Loci(aero, speeds, out, conv, tr.steps, tr.halvings)
+    return Loci(aero, speeds, out, conv, tr.steps, tr.halvings, dict(tr.exits))

@@ -33,6 +33,20 @@ __all__ = ["Root", "refine", "refine_many", "residual", "imaginary_axis_roots", 
 TOL = 1e-10
 
 
+def quiet(fn):
+    """Run ``fn`` with floating-point warnings off: the solver checks every
+    value it uses (a non-finite F fails Newton's ``bad`` test, the basis
+    falls back to the transfer matrix, the contour refines), so an overflow
+    deep in a trial evaluation (a far Newton iterate, expm of a stiff state)
+    is handled there and must not reach the caller as a RuntimeWarning; what
+    is not right is reported by ``converged``, never by a warning."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with np.errstate(all="ignore"):
+            return fn(*args, **kwargs)
+    return wrapper
+
+
 @dataclass(frozen=True)
 class Root:
     """A refined root of F: ``eta`` (rad/s), Newton ``converged``, ``iterations``,
@@ -62,10 +76,15 @@ def residual(wing: Wing, aero: str, U: float, eta) -> np.ndarray:
 
 
 def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: int = 60,
-            atol: float = 0.0):
+            atol: float = 0.0, squared: bool = False, floor: float = 1e-3):
     """Vectorised Newton on F; returns (eta, converged, iterations, step, D, S),
     D (N, 12, 12) and S (N, 24, 12) the exponential basis at each last
-    *evaluated* point (within one step of the root), for mode signatures."""
+    *evaluated* point (within one step of the root), for mode signatures.
+
+    ``squared`` (steady model only): the unknown is s = η² and F is evaluated
+    at √s; the steady F is a function of η² alone (model.md §7), so its pair
+    ±η is one simple root s.  ``floor``: the smallest scale of the unknown
+    (its unit) for the difference step and the step cap near 0."""
     eta = np.array(np.atleast_1d(eta0), dtype=complex)
     n = eta.size
     conv = np.zeros(n, bool)
@@ -81,9 +100,11 @@ def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: in
         budget.check()
         e = eta[active]
         m = e.size
-        scale = np.maximum(np.abs(e), 1e-3)
+        scale = np.maximum(np.abs(e), floor)
         h = 1e-7 * scale
         pts = np.concatenate([e, e + h, e - h])
+        if squared:
+            pts = np.sqrt(pts)
         D, parts = boundary_matrix(wing, aero, pts, U)
         f = _with_fallback(wing, aero, pts, U, _log_f(D, parts)).reshape(3, -1)
         D_last[active], S_last[active] = D[:m], parts["S"][:m]
@@ -259,6 +280,7 @@ def _still_air(wing: Wing, aero: str, n: int) -> np.ndarray:
 
 
 @budgeted
+@quiet
 def natural_frequencies(wing: Wing, n: int = 6) -> np.ndarray:
     """The first ``n`` natural frequencies in vacuo (Hz): structure only, no air.
     ``time_budget`` (s) as for :func:`eigenvalues`."""
@@ -478,6 +500,7 @@ def search_box(wing: Wing, aero: str, n: int, scale: float = 1.0):
 
 
 @budgeted
+@quiet
 def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
                 method: str = "argument", full: bool = False):
     """The ``n`` eigenvalues η (rad/s) of lowest frequency at airspeed ``speed``.
