@@ -74,10 +74,14 @@ def _upper(z, squared):
     a mode continued into Im η < 0 is reported as its conjugate (the root
     the paper plots); for the steady model η = √s, the root of the pair ±√s
     with Im η ≥ 0 (Re η ≥ 0 for a real pair)."""
-    eta = np.sqrt(z) if squared else np.asarray(z, dtype=complex)
-    if squared:
-        return np.where(eta.imag < 0, -eta, eta)
-    return np.where(eta.imag < 0, eta.conj(), eta)
+    if not squared:
+        eta = np.asarray(z, dtype=complex)
+        return np.where(eta.imag < 0, eta.conj(), eta)
+    eta = np.sqrt(z)
+    eta = np.where(eta.imag < 0, -eta, eta)
+    # a real pair (s > 0 up to round-off in Im s): the root η > 0
+    real = np.abs(eta.imag) <= 1e-9 * np.abs(eta)
+    return np.where(real, np.abs(eta.real) + 1j * np.abs(eta.imag), eta)
 
 
 def _static_root(wing, Ua, Ub):
@@ -198,7 +202,15 @@ class Tracker:
             sig[k] = q
         gaps = self._gaps(pred)
         move = np.abs(z - pred)
-        ok = conv & ((move <= 0.5 * gaps) | (not strict) | ~live)
+        # a real root may have an untracked real neighbour (a partner born at
+        # η = 0 from the branch cut, or the other root of a split pair): a
+        # corrector larger than half the predictor's own step is a jump to it
+        real = np.abs(self.z.imag) <= 1e-9 * np.abs(self.z)
+        lim = np.where(real, np.minimum(0.5 * gaps, np.maximum(0.5 * np.abs(pred - self.z),
+                                                                 0.02 * gaps)), 0.5 * gaps)
+        # not strict (a restart off a collision): the root may be far from the
+        # prediction (a square-root branch), but not beyond the neighbours
+        ok = conv & ((move <= (lim if strict else gaps)) | ~live)
         # two modes on one root collide.  Two modes on the two roots of one
         # conjugate pair are legitimate only if they were that pair, or both
         # real, before: two real roots (steady: two real s) merge into a pair
@@ -223,13 +235,15 @@ class Tracker:
         return z, conv, ok, sig
 
     def _split(self, U, pred, trial):
-        """Restart the modes ``trial`` failed off their line of collision (a
-        pair meeting on the imaginary axis leaves it as ±σ + iω; one meeting on
-        the real axis — or, steady, two real s — as σ ± iω); the accepted
-        modes are kept."""
+        """Restart the modes ``trial`` failed off their line of collision: two
+        real roots (steady: two real s) meet and leave the real axis as
+        σ ± iω; then the other way.  The accepted modes are kept."""
         bad = np.nonzero(~trial[2])[0]
         gaps = self._gaps(pred)
-        for direction in (1.0, 1j):
+        # collisions are on the real axis (of η; of s for the steady model)
+        # first, where a real-axis restart would only find the untracked
+        # real roots again
+        for direction in (1j, 1.0):
             for sgn in (1.0, -1.0):
                 starts = pred.copy()
                 side = sgn

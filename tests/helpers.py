@@ -31,3 +31,28 @@ def monitor_setup(tmp_path_factory, tag: str):
         probe.feed(None)
         probe.close()
         rclpy.shutdown()
+
+
+def random_wings(seed: int, n: int):
+    """``n`` seeded random valid wings about the duke plate (the domain test and
+    benchmarks/bench_domain.py): hinge stiffness k/k_duke log-uniform in
+    [1e-2, 1e2] (one in four rigid), span ratio ℓ2/ℓ1 in [0.25, 4] at the duke
+    span, line mass λ_P/λ_P,duke in [0, 4] at x_P in [-0.9, 0.9]·c/2 (on the
+    chord).  Fold angle 0; callers set ψ."""
+    import math
+
+    import numpy as np
+    from foldwing_core import presets
+    from foldwing_core.params import from_plate
+    d = presets.duke()
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        k = math.inf if rng.random() < 0.25 else d.k * 10 ** rng.uniform(-2, 2)
+        r = 10 ** rng.uniform(math.log10(0.25), math.log10(4.0))
+        l1 = d.span / (1 + r)
+        out.append(from_plate(c=8.00e-2, w=6.35e-4, E=7.00e10, G=2.50e10, rho=2.70e3,
+                              x_P=rng.uniform(-0.9, 0.9) * 4.00e-2,
+                              lambda_P=1.50e-2 * rng.uniform(0.0, 4.0),
+                              l1=l1, l2=d.span - l1, k=k))
+    return out

@@ -1,0 +1,128 @@
+"""The solver over its domain (issue 15): default calls finish, converge, and
+give the same result for any u_max that covers it; no RuntimeWarning reaches
+the caller (every test runs with warnings as errors).  The fast subset of
+benchmarks/bench_domain.py, which sweeps ψ = 0…90° for every model and wing."""
+import math
+
+import fe_reference as fe
+import numpy as np
+import pytest
+from helpers import fe_args, random_wings
+
+from foldwing_core import flutter, loci, presets
+from foldwing_core.boundary import characteristic_tm
+
+pytestmark = pytest.mark.filterwarnings("error")
+
+#: s per call here; every call takes < 5 s (bench_domain).  Before issue 15 the
+#: steady calls below ran into the default 120 s budget (SolverTimeout).
+#: Crossings are refined to 1e-6 relative in U (brentq xtol 1e-8 of U): results
+#: on two speed grids (two u_max) agree to 1e-7.
+BUDGET = 30.0
+
+
+def _sign_f0(wing, U):
+    """Sign of F(0; U), the static characteristic function (model.md §7)."""
+    return np.sign(np.cos(characteristic_tm(wing, "steady", 0.0, U)[0].imag))
+
+
+def _same_below(a, b, u):
+    """Intervals of results ``a`` and ``b`` that start below ``u``, to 1e-7."""
+    ia = [(iv.mode, iv.onset) for iv in a.intervals if iv.onset < u]
+    ib = [(iv.mode, iv.onset) for iv in b.intervals if iv.onset < u]
+    return len(ia) == len(ib) and all(m == n and x == pytest.approx(y, rel=1e-7)
+                                      for (m, x), (n, y) in zip(ia, ib))
+
+
+@pytest.mark.parametrize("deg", [20, 25])
+def test_steady_past_divergence_finishes_and_is_the_same_for_any_u_max(deg):
+    """The undamped steady model past divergence (main: SolverTimeout at 120 s).
+    The first instability is the coalescence found with u_max = 60, and the
+    interval that ends where a real root s passes η = 0 ends exactly at a zero
+    of F(0; U)."""
+    w = presets.duke(math.radians(deg))
+    r = flutter(w, "steady", time_budget=BUDGET)
+    r60 = flutter(w, "steady", u_max=60.0, time_budget=BUDGET)
+    assert r.converged and r60.converged
+    assert (r.kind, r.mode) == (r60.kind, r60.mode) == ("flutter", 0)
+    assert r.speed == pytest.approx(r60.speed, rel=1e-7)
+    assert r.frequency == pytest.approx(r60.frequency, rel=1e-7)
+    assert _same_below(r, r60, 60.0)
+    ends = [iv.end for iv in r.intervals if iv.end is not None]
+    assert any(e == pytest.approx(r.divergence_speed, rel=1e-12) for e in ends)
+    U_D = r.divergence_speed
+    assert _sign_f0(w, U_D * (1 - 1e-9)) != _sign_f0(w, U_D * (1 + 1e-9))
+
+
+def test_steady_loci_past_divergence_match_finite_elements():
+    """Tracked in s = η², each of the 6 modes is its own root past divergence:
+    the s are distinct (main put two modes on one s, the pair ±η of one root,
+    and lost another), and each η² is an eigenvalue of the independent FE model
+    (n = 16 elements: ~1e-5 relative in the eigenvalues)."""
+    w = presets.duke(math.radians(20))
+    lc = loci(w, "steady", np.linspace(0.0, 100.0, 101), 6, time_budget=BUDGET)
+    assert lc.converged.all()
+    mats = fe.fe_matrices(**fe_args(w), n_elem=16)
+    for U in (40.0, 70.0, 95.0):
+        eta = lc.eta[int(np.searchsorted(lc.speeds, U))]
+        s = eta ** 2
+        gaps = np.abs(s[:, None] - s[None, :]) + np.eye(6) * 1e300
+        assert gaps.min() > 1e-3 * np.abs(s).min()
+        e_fe = fe.fe_eigenvalues("steady", U, eta, mats=mats)
+        assert np.all(np.abs(e_fe ** 2 - s) <= 5e-5 * np.abs(s))
+
+
+@pytest.mark.parametrize("deg", [63, 64, 67, 80, 85, 90])
+def test_unsteady_defaults_converge_with_the_flutter_point_of_u_max_60(deg):
+    """main: converged=False here with the default u_max = 100 (modes swapped
+    across the real axis, a real root lost into the branch cut at η = 0)."""
+    w = presets.duke(math.radians(deg))
+    r = flutter(w, "unsteady", time_budget=BUDGET)
+    r60 = flutter(w, "unsteady", u_max=60.0, time_budget=BUDGET)
+    assert r.converged and r60.converged, r.flag
+    assert (r.kind, r.mode) == (r60.kind, r60.mode)
+    assert r.speed == pytest.approx(r60.speed, rel=1e-7)
+    assert _same_below(r, r60, 59.0)
+
+
+def test_unsteady_67_degrees_tracked_as_with_fine_steps():
+    """Every unstable interval with the default step equals the one tracked with
+    a step 4x finer (main: mode 3 swapped with the conjugate of mode 1 near
+    76 m/s, after its complex pair had touched the real axis)."""
+    w = presets.duke(math.radians(67))
+    r = flutter(w, "unsteady", time_budget=BUDGET)
+    fine = flutter(w, "unsteady", du=0.25, time_budget=BUDGET)
+    assert r.converged and fine.converged
+    assert len(r.intervals) == len(fine.intervals)
+    for a, b in zip(r.intervals, fine.intervals):
+        assert a.mode == b.mode and a.onset == pytest.approx(b.onset, rel=1e-7)
+        assert (a.end is None) == (b.end is None)
+        if a.end is not None:
+            assert a.end == pytest.approx(b.end, rel=1e-7)
+
+
+def test_unsteady_real_root_leaves_through_zero_at_a_static_speed():
+    """At ψ = 80° a real root η > 0 of the unsteady model reaches η = 0 near
+    80.7 m/s and enters the branch cut of D (η < 0): the locus records the exit
+    at a zero of F(0; U) above the divergence speed, and η is nan after it."""
+    w = presets.duke(math.radians(80))
+    r = flutter(w, "unsteady", time_budget=BUDGET)
+    (k, U_x), = r.loci.exits.items()
+    assert 80.0 < U_x < 81.0 and U_x > r.divergence_speed
+    assert _sign_f0(w, U_x * (1 - 1e-9)) != _sign_f0(w, U_x * (1 + 1e-9))
+    i = int(np.searchsorted(r.loci.speeds, U_x))
+    assert np.isnan(r.loci.eta[i:, k]).all() and np.isfinite(r.loci.eta[:i, k]).all()
+    assert r.loci.eta[i - 1, k].imag == 0 and r.loci.eta[i - 1, k].real > 0
+
+
+@pytest.mark.parametrize("aero", ["steady", "quasi_steady", "unsteady"])
+def test_random_wings_converge(aero):
+    """Two seeded random wings at ψ = 45° and 90° (the benchmark runs many more)."""
+    for w in random_wings(15, 2):
+        for deg in (45, 90):
+            wing = w.replace(psi=math.radians(deg))
+            r = flutter(wing, aero, time_budget=BUDGET)
+            assert r.converged, (w, deg, r.flag)
+            if r.speed < 55.0:
+                r60 = flutter(wing, aero, u_max=60.0, time_budget=BUDGET)
+                assert (r.kind, r.speed) == (r60.kind, pytest.approx(r60.speed, rel=1e-7))
