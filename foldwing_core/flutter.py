@@ -31,7 +31,7 @@ from .boundary import characteristic, characteristic_tm
 from .budget import budgeted
 from .loci import Loci, _static_root, _upper, loci
 from .params import Wing
-from .solve import quiet, _check_n, _newton
+from .solve import _check_n, _newton, quiet
 
 __all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed"]
 

@@ -3,12 +3,14 @@
 Each mode starts at its still-air root η = iω_k (U = 0, exact on the imaginary
 axis) and is continued in U∞: a quadratic predictor from the last three accepted
 points, Newton as corrector, and step halving whenever a step is doubtful —
-Newton failed, two modes landed on one root, a mode moved by more than a
-fraction of its distance to its neighbours, or its end-state signature (the
-24 boundary states of its null vector, a basis-free mode shape) correlates
-poorly with the previous one (MAC < 0.8).  A coalescence on the imaginary axis
-(undamped steady model) is crossed by restarting the colliding pair off the
-axis, where the new complex pair lives.
+Newton failed, two modes landed on one root (or on a conjugate pair they were
+not), a mode moved by more than a fraction of its distance to its neighbours
+(a real mode also by more than half its predictor step), or its end-state
+signature (the 24 boundary states of its null vector, a basis-free mode
+shape) correlates poorly with the previous one (MAC < 0.8).  The steady model
+is tracked in s = η², where its pairs ±η are one simple root.  A collision on
+the real axis (of η, or of s) is crossed by restarting the colliding pair off
+it, where the new complex pair lives.
 """
 from __future__ import annotations
 
@@ -17,14 +19,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .aero import check_model
 from scipy.optimize import brentq
 
+from .aero import check_model
 from .boundary import characteristic_tm
 from .budget import SolverTimeout, budgeted
 from .modes import _signature_near_root, end_states
 from .params import Wing
-from .solve import quiet, SolverError, _check_n, _check_speed, _newton, eigenvalues, still_air_roots
+from .solve import (SolverError, _check_n, _check_speed, _newton, eigenvalues, quiet,
+                    still_air_roots)
 
 __all__ = ["Loci", "loci", "Tracker"]
 
@@ -40,10 +43,11 @@ class Loci:
     on the real axis) both report the upper root of that pair.
 
     ``converged[i, k]`` is False where Newton did not reach the tolerance (the
-    value is then the last iterate).  ``exits`` maps a mode of the unsteady
-    model that left through η = 0 into the branch cut of D (η < 0, where it is
-    no longer a root of F) to that speed, m/s; its η is nan from there on.  ``steps`` counts accepted continuation
-    steps and ``halvings`` rejected ones.
+    value is then the last iterate).  ``steps`` counts accepted continuation
+    steps and ``halvings`` rejected ones.  ``exits`` maps a mode of the
+    unsteady model that left through η = 0 into the branch cut of D (η < 0,
+    where it is no longer a root of F) to that speed, m/s; its η is nan from
+    there on.
     """
     aero: str
     speeds: np.ndarray
@@ -214,14 +218,13 @@ class Tracker:
         # two modes on one root collide.  Two modes on the two roots of one
         # conjugate pair are legitimate only if they were that pair, or both
         # real, before: two real roots (steady: two real s) merge into a pair
-        was_real = np.abs(self.z.imag) <= 1e-9 * np.abs(self.z)
         for i in np.nonzero(live)[0]:
             for j in range(i):
                 if not live[j]:
                     continue
                 tol = 1e-7 * abs(z[i])
                 same = abs(z[i] - z[j]) <= tol
-                was_pair = (was_real[i] and was_real[j]) or (
+                was_pair = (real[i] and real[j]) or (
                     abs(self.z[i] - self.z[j].conjugate()) <= 1e-6 * abs(self.z[i]))
                 mirror = (abs(z[i] - z[j].conjugate()) <= tol
                           and abs(z[i].imag) > 1e-9 * abs(z[i]) and not was_pair)
@@ -255,24 +258,26 @@ class Tracker:
                     return out
         return None
 
-    def _exit(self, U, trial):
+    def _exit(self, U, pred):
         """Unsteady model: a real root η > 0 that reaches η = 0 enters the
-        branch cut of D(η̄) on η < 0 and is no longer a root of F.  Where a
-        failed mode was real and F(0; U) changed sign since the last point,
-        record the exit at that exact speed; True if any mode exited."""
+        branch cut of D(η̄) on η < 0 and is no longer a root of F.  A real
+        mode predicted past η = 0 in this step exits where F(0; U) = 0, if it
+        changes sign in the step: recorded at that exact speed.  Returns the
+        modes that exited."""
         if self.aero != "unsteady":
-            return False
-        U_star = None
-        for k in np.nonzero(~trial[2])[0]:
+            return []
+        out = []
+        for k in range(len(pred)):
             zk = self.z[k]
-            if k in self.exits or not (zk.real > 0 and abs(zk.imag) <= 1e-9 * abs(zk)):
+            if (k in self.exits or not (zk.real > 0 and abs(zk.imag) <= 1e-9 * abs(zk))
+                    or pred[k].real > 0):
                 continue
+            U_star = _static_root(self.wing, self.U, U)
             if U_star is None:
-                U_star = _static_root(self.wing, self.U, U)
-                if U_star is None:
-                    return False
-            self.exits[int(k)] = float(U_star)
-        return U_star is not None
+                break
+            self.exits[k] = U_star
+            out.append(k)
+        return out
 
     def _reseed(self, U, pred, trial):
         """Give modes that continuation lost (Newton failed, or they collided
@@ -324,15 +329,14 @@ class Tracker:
             while True:
                 U = self.U + h
                 pred = self._predict(U)
+                exited = self._exit(U, pred)
                 trial = self._try(U, pred)
                 if not trial[2].all():
                     trial = self._split(U, pred, trial) or trial
-                if not trial[2].all() and self._exit(U, trial):
-                    trial = self._try(U, pred, base=trial)
-                    if not trial[2].all():
-                        trial = self._split(U, pred, trial) or trial
                 if trial[2].all() or h <= h_min:
                     break
+                for k in exited:             # retry the shorter step with them live
+                    del self.exits[k]
                 h *= 0.5
                 self.halvings += 1
             if not trial[2].all():

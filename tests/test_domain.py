@@ -85,34 +85,26 @@ def test_unsteady_defaults_converge_with_the_flutter_point_of_u_max_60(deg):
     assert _same_below(r, r60, 59.0)
 
 
-def test_unsteady_67_degrees_tracked_as_with_fine_steps():
-    """Every unstable interval with the default step equals the one tracked with
-    a step 4x finer (main: mode 3 swapped with the conjugate of mode 1 near
-    76 m/s, after its complex pair had touched the real axis)."""
-    w = presets.duke(math.radians(67))
-    r = flutter(w, "unsteady", time_budget=BUDGET)
-    fine = flutter(w, "unsteady", du=0.25, time_budget=BUDGET)
+@pytest.mark.parametrize("deg,u_max", [(67, 100.0), (80, 90.0)])
+def test_unsteady_tracked_as_with_fine_steps(deg, u_max):
+    """The loci on the default grid (step u_max/100) equal those tracked with
+    a step 4x finer, mode by mode at every common speed, and so do the
+    unstable intervals.  main lost the flutter mode where its complex pair
+    touches the real axis: at 67° it swapped with the conjugate of mode 1 near
+    76 m/s; at 80° it jumped at 81 m/s.  At 80° the real flutter root meets
+    at 84.1 m/s the real root born at η = 0 at the divergence speed (F(0; U)
+    changes sign there), not the one born at 83.4 m/s."""
+    w = presets.duke(math.radians(deg))
+    r = flutter(w, "unsteady", u_max=u_max, time_budget=BUDGET)
+    fine = flutter(w, "unsteady", u_max=u_max, du=u_max / 400, time_budget=BUDGET)
     assert r.converged and fine.converged
+    assert np.allclose(fine.loci.eta[::4], r.loci.eta, rtol=1e-8, atol=0)
     assert len(r.intervals) == len(fine.intervals)
     for a, b in zip(r.intervals, fine.intervals):
         assert a.mode == b.mode and a.onset == pytest.approx(b.onset, rel=1e-7)
         assert (a.end is None) == (b.end is None)
         if a.end is not None:
             assert a.end == pytest.approx(b.end, rel=1e-7)
-
-
-def test_unsteady_real_root_leaves_through_zero_at_a_static_speed():
-    """At ψ = 80° a real root η > 0 of the unsteady model reaches η = 0 near
-    80.7 m/s and enters the branch cut of D (η < 0): the locus records the exit
-    at a zero of F(0; U) above the divergence speed, and η is nan after it."""
-    w = presets.duke(math.radians(80))
-    r = flutter(w, "unsteady", time_budget=BUDGET)
-    (k, U_x), = r.loci.exits.items()
-    assert 80.0 < U_x < 81.0 and U_x > r.divergence_speed
-    assert _sign_f0(w, U_x * (1 - 1e-9)) != _sign_f0(w, U_x * (1 + 1e-9))
-    i = int(np.searchsorted(r.loci.speeds, U_x))
-    assert np.isnan(r.loci.eta[i:, k]).all() and np.isfinite(r.loci.eta[:i, k]).all()
-    assert r.loci.eta[i - 1, k].imag == 0 and r.loci.eta[i - 1, k].real > 0
 
 
 @pytest.mark.parametrize("aero", ["steady", "quasi_steady", "unsteady"])

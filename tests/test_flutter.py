@@ -141,16 +141,31 @@ def test_steady_coalescence_is_a_double_root_on_the_axis():
 
 
 def test_a_real_root_is_not_taken_for_a_coalescing_pair():
-    """Steady, ψ = 45°, past divergence: a mode on the real axis (Im η ~ 1e-14)
-    changes stability.  It has no partner on the imaginary axis, so it must not
-    be refined as a coalescence (which would start at ω ≈ 0, always a
-    stationary point of the even F(iω), and report a spurious oscillatory
-    onset near 39.3 m/s, found by review); the static crossing is at 39.0."""
-    r = flutter(presets.duke(math.radians(45)), "steady", u_max=60.0, du=1.0)
+    """Steady, ψ = 45°, past divergence: the pair that coalesced at 31.63 m/s
+    comes down to the real axis as two real roots s > 0 (a real pair ±η each);
+    the smaller passes s = 0 at the divergence speed and goes back to the
+    imaginary axis, the larger stays (static divergence).  So mode 1's
+    interval ends exactly at the divergence speed, no interval starts between
+    it and the next coalescence (49.55 m/s), and the six tracked roots are the
+    FE eigenvalues (n = 16), each its own root.  (Before the steady model was
+    tracked in s = η², modes 0 and 1 sat on one root, 24.19j, at 38–39 m/s
+    and reported a spurious static onset at 39.0 m/s, which this test used to
+    expect.)"""
+    w = presets.duke(math.radians(45))
+    r = flutter(w, "steady", u_max=60.0, du=1.0)
     assert r.converged
-    late = [iv for iv in r.intervals if 38.5 < iv.onset < 40.0]
-    assert late and all(iv.frequency_onset < 1e-6 for iv in late)
     assert r.speed == pytest.approx(31.6302, abs=1e-4)
+    assert [(iv.mode, iv.end is None) for iv in r.intervals] == [
+        (0, True), (1, False), (2, True), (3, True)]
+    assert r.intervals[1].end == pytest.approx(r.divergence_speed, rel=1e-12)
+    assert r.intervals[2].onset == pytest.approx(49.5481, abs=1e-4)
+    mats = fe.fe_matrices(**fe_args(w), n_elem=16)
+    for U in (38.0, 39.0, 40.0):
+        eta = r.loci.eta[int(np.searchsorted(r.loci.speeds, U))]
+        assert eta[0].real > 0 and eta[0].imag == pytest.approx(0, abs=1e-9 * abs(eta[0]))
+        e_fe = fe.fe_eigenvalues("steady", U, eta, mats=mats)
+        assert np.all(np.abs(e_fe ** 2 - eta ** 2) <= 2e-5 * np.abs(eta) ** 2)
+        assert len({round(abs(e) ** 2, 3) for e in eta}) == 6
 
 
 def _slow_or_failing(args):
