@@ -88,7 +88,8 @@ def main(argv=None):
     ap.add_argument("--step", type=float, default=1.0, help="fold-angle step, degrees")
     ap.add_argument("--wings", type=int, default=4, help="number of random wings")
     ap.add_argument("--seed", type=int, default=15)
-    ap.add_argument("--processes", type=int, default=1)
+    ap.add_argument("--processes", type=int, default=1,
+                    help="worker processes (each call is timed inside its worker)")
     args = ap.parse_args(argv)
     degs = np.arange(0.0, 90.0 + 1e-9, args.step)
     jobs = [(n, w, float(d), a, u) for n, w in _wings(args.wings, args.seed)
@@ -99,11 +100,13 @@ def main(argv=None):
           f"{len(U_MAX)} u_max x {2 + args.wings} wings; processes {args.processes}; "
           f"BLAS variables {env or 'none'}; load {os.getloadavg()[0]:.1f}", flush=True)
     t0 = time.perf_counter()
-    if args.processes > 1:
-        with ProcessPoolExecutor(args.processes) as pool:
-            rows = list(pool.map(_call, jobs, chunksize=4))
-    else:
-        rows = [_call(j) for j in jobs]
+    rows = []
+    with ProcessPoolExecutor(args.processes) as pool:
+        for r in pool.map(_call, jobs, chunksize=4):
+            rows.append(r)
+            if len(rows) % max(1, len(jobs) // 20) == 0:
+                print(f"  {len(rows)}/{len(jobs)} calls, {time.perf_counter() - t0:.0f} s",
+                      flush=True)
     wall = time.perf_counter() - t0
     secs = np.array([r["seconds"] for r in rows])
     print(f"wall {wall:.0f} s; per call median {np.median(secs):.2f} s, "

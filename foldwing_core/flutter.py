@@ -15,8 +15,9 @@ Definitions
   not the flutter speed.
 
 Crossings found on the speed grid are refined to 1e-6 relative in U: Brent's
-method on Re η(U) where it changes sign, bisection on "Re η > 0" where the
-mode leaves the imaginary axis (steady coalescence).
+method on Re η(U) where it changes sign, on the extremum of F(iω) at a steady
+coalescence, and on F(0; U) where a real root (steady: a real s = η²) passes
+η = 0; bisection on "Re η > 0" elsewhere.
 """
 from __future__ import annotations
 
