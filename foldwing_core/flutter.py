@@ -236,7 +236,7 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float, rows
         if U is not None:
             return U, 0j, True
     lo, hi = Ua, Ub
-    clean = (ea.real < -NEUTRAL * abs(ea)) if rising else (ea.real > NEUTRAL * abs(ea))
+    clean = (ea.real < 0) if rising else (ea.real > 0)       # Brent needs only the sign
     if clean and aero != "steady":
         try:
             U = brentq(lambda u: eta_at(u)[0].real, lo, hi, xtol=RTOL * 0.1 * hi, rtol=1e-12)
@@ -319,8 +319,22 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
         st[np.isnan(eta[:, k])] = -1       # exited into the branch cut: a stable static root
         onset = None
         if st[1] == 1:
-            from_zero.append(k)
-            onset = (0.0, eta[0, k])
+            # unstable at the first grid speed: from U = 0+ (the quasi-steady
+            # artefact, model.md §3.2) only if already at U = 1e-3 of it;
+            # else its onset lies below the first grid speed (so the result
+            # does not depend on the grid, i.e. on u_max)
+            U0 = 1e-3 * speeds[1]
+            z, c0, *_ = _newton(wing, aero, U0, eta[:1, k] ** 2 if aero == "steady"
+                                else eta[:1, k], atol=atol, squared=aero == "steady")
+            e0 = _upper(z, aero == "steady")
+            if _state(e0, aero)[0] == 1 or not c0[0]:
+                from_zero.append(k)
+                onset = (0.0, eta[0, k])
+            else:
+                U, e, c = _refine_crossing(wing, aero, U0, e0[0], speeds[1], eta[1, k], True,
+                                           atol, (np.array([e0[0]]), eta[1]))
+                ok &= c
+                onset = (U, e)
         for i in range(1, len(speeds)):
             if k in lc.exits and np.isnan(eta[i, k]) and not np.isnan(eta[i - 1, k]):
                 # the mode left through η = 0 at an exact static speed (loci.py)

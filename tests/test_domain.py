@@ -118,3 +118,19 @@ def test_random_wings_converge(aero):
             if r.speed < 55.0:
                 r60 = flutter(wing, aero, u_max=60.0, time_budget=BUDGET)
                 assert (r.kind, r.speed) == (r60.kind, pytest.approx(r60.speed, rel=1e-7))
+
+
+def test_quasi_steady_onset_below_the_first_grid_speed_is_flutter_for_any_u_max():
+    """Duke, ψ = 80°, quasi-steady: mode 1 goes unstable at 1.2407 m/s (a
+    shallow crossing: Re η ~ 1e-9 |η| there).  With u_max = 200 the first grid
+    speed, 2 m/s, is past it; main then called the mode unstable from U = 0+
+    and reported flutter at 12.92 m/s.  Now the mode is tested at 1e-3 of the
+    first grid speed, and the crossing is refined from there (Brent on Re η):
+    every u_max gives the flutter point of a 0.05 m/s grid."""
+    w = presets.duke(math.radians(80))
+    fine = flutter(w, "quasi_steady", u_max=10.0, du=0.05, time_budget=BUDGET)
+    assert fine.kind == "flutter" and fine.speed == pytest.approx(1.2407371, rel=1e-6)
+    for u_max in (60.0, 200.0):
+        r = flutter(w, "quasi_steady", u_max=u_max, time_budget=BUDGET)
+        assert r.converged and r.unstable_from_zero == [] and r.mode == fine.mode
+        assert r.speed == pytest.approx(fine.speed, rel=1e-7)
