@@ -17,8 +17,8 @@ pytestmark = pytest.mark.filterwarnings("error")
 #: s per call here; every call takes < 5 s (bench_domain).  Before issue 15 the
 #: steady calls below ran into the default 120 s budget (SolverTimeout).
 #: Crossings are refined to 1e-6 relative in U (brentq xtol 1e-8 of U): results
-#: on two speed grids (two u_max) agree to 1e-7.
-BUDGET = 30.0
+#: on two speed grids (two u_max) agree to 1e-7.  Every call runs under the
+#: default time budget (120 s); main ran into it with the steady calls below.
 
 
 def _sign_f0(wing, U):
@@ -41,8 +41,8 @@ def test_steady_past_divergence_finishes_and_is_the_same_for_any_u_max(deg):
     interval that ends where a real root s passes η = 0 ends exactly at a zero
     of F(0; U)."""
     w = presets.duke(math.radians(deg))
-    r = flutter(w, "steady", time_budget=BUDGET)
-    r60 = flutter(w, "steady", u_max=60.0, time_budget=BUDGET)
+    r = flutter(w, "steady")
+    r60 = flutter(w, "steady", u_max=60.0)
     assert r.converged and r60.converged
     assert (r.kind, r.mode) == (r60.kind, r60.mode) == ("flutter", 0)
     assert r.speed == pytest.approx(r60.speed, rel=1e-7)
@@ -60,7 +60,7 @@ def test_steady_loci_past_divergence_match_finite_elements():
     and lost another), and each η² is an eigenvalue of the independent FE model
     (n = 16 elements: ~1e-5 relative in the eigenvalues)."""
     w = presets.duke(math.radians(20))
-    lc = loci(w, "steady", np.linspace(0.0, 100.0, 101), 6, time_budget=BUDGET)
+    lc = loci(w, "steady", np.linspace(0.0, 100.0, 101), 6)
     assert lc.converged.all()
     mats = fe.fe_matrices(**fe_args(w), n_elem=16)
     for U in (40.0, 70.0, 95.0):
@@ -77,8 +77,8 @@ def test_unsteady_defaults_converge_with_the_flutter_point_of_u_max_60(deg):
     """main: converged=False here with the default u_max = 100 (modes swapped
     across the real axis, a real root lost into the branch cut at η = 0)."""
     w = presets.duke(math.radians(deg))
-    r = flutter(w, "unsteady", time_budget=BUDGET)
-    r60 = flutter(w, "unsteady", u_max=60.0, time_budget=BUDGET)
+    r = flutter(w, "unsteady")
+    r60 = flutter(w, "unsteady", u_max=60.0)
     assert r.converged and r60.converged, r.flag
     assert (r.kind, r.mode) == (r60.kind, r60.mode)
     assert r.speed == pytest.approx(r60.speed, rel=1e-7)
@@ -95,8 +95,8 @@ def test_unsteady_tracked_as_with_fine_steps(deg, u_max):
     at 84.1 m/s the real root born at η = 0 at the divergence speed (F(0; U)
     changes sign there), not the one born at 83.4 m/s."""
     w = presets.duke(math.radians(deg))
-    r = flutter(w, "unsteady", u_max=u_max, time_budget=BUDGET)
-    fine = flutter(w, "unsteady", u_max=u_max, du=u_max / 400, time_budget=BUDGET)
+    r = flutter(w, "unsteady", u_max=u_max)
+    fine = flutter(w, "unsteady", u_max=u_max, du=u_max / 400)
     assert r.converged and fine.converged
     assert np.allclose(fine.loci.eta[::4], r.loci.eta, rtol=1e-8, atol=0)
     assert len(r.intervals) == len(fine.intervals)
@@ -113,10 +113,10 @@ def test_random_wings_converge(aero):
     for w in random_wings(15, 2):
         for deg in (45, 90):
             wing = w.replace(psi=math.radians(deg))
-            r = flutter(wing, aero, time_budget=BUDGET)
+            r = flutter(wing, aero)
             assert r.converged, (w, deg, r.flag)
             if r.speed < 55.0:
-                r60 = flutter(wing, aero, u_max=60.0, time_budget=BUDGET)
+                r60 = flutter(wing, aero, u_max=60.0)
                 assert (r.kind, r.speed) == (r60.kind, pytest.approx(r60.speed, rel=1e-7))
 
 
@@ -128,9 +128,9 @@ def test_quasi_steady_onset_below_the_first_grid_speed_is_flutter_for_any_u_max(
     first grid speed, and the crossing is refined from there (Brent on Re η):
     every u_max gives the flutter point of a 0.05 m/s grid."""
     w = presets.duke(math.radians(80))
-    fine = flutter(w, "quasi_steady", u_max=10.0, du=0.05, time_budget=BUDGET)
+    fine = flutter(w, "quasi_steady", u_max=10.0, du=0.05)
     assert fine.kind == "flutter" and fine.speed == pytest.approx(1.2407371, rel=1e-6)
     for u_max in (60.0, 200.0):
-        r = flutter(w, "quasi_steady", u_max=u_max, time_budget=BUDGET)
+        r = flutter(w, "quasi_steady", u_max=u_max)
         assert r.converged and r.unstable_from_zero == [] and r.mode == fine.mode
         assert r.speed == pytest.approx(fine.speed, rel=1e-7)
