@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import kve
 
-__all__ = ["MODELS", "check_model", "theodorsen", "load_coefficients"]
+__all__ = ["MODELS", "check_model", "theodorsen", "load_coefficients", "load_polynomials"]
 
 MODELS = ("steady", "quasi_steady", "unsteady")
 
@@ -23,6 +23,9 @@ def check_model(aero: str) -> str:
     if aero not in MODELS:
         raise ValueError(f"aero = {aero!r} is unknown; allowed: {', '.join(MODELS)}")
     return aero
+
+
+_ORDERS = np.array([[0.0], [1.0]])
 
 
 def theodorsen(eta_bar) -> np.ndarray:
@@ -35,6 +38,11 @@ def theodorsen(eta_bar) -> np.ndarray:
     the solver works in Im η ≥ 0 and never relies on the cut.
     """
     z = np.asarray(eta_bar, dtype=complex)
+    r = np.abs(z)
+    if z.ndim == 1 and r.size and 0 < r.min() and r.max() <= 1e8:
+        # the solver's case (all finite, none 0 or huge): one Bessel call for both orders
+        k = kve(_ORDERS, z)
+        return k[1] / (k[0] + k[1])
     out = np.ones_like(z)
     # |η̄| > 1e8 (U∞ → 0, or η̄ overflowed to inf): the asymptotic series
     # K0/K1 = 1 - 1/(2z) + O(z⁻²) gives D = 1/2 + 1/(8z) to round-off.
@@ -80,3 +88,28 @@ def load_coefficients(aero: str, eta, U: float, c: float, a: float, rho: float):
         - np.pi / 8 * rho * c ** 3 * U * (0.5 - a) * eta + q_m * D * circ_A
     M_B = np.pi / 8 * rho * c ** 3 * a * e2 + q_m * D * eta
     return L_A, L_B, M_A, M_B
+
+
+def load_polynomials(aero: str, U: float, c: float, a: float, rho: float) -> np.ndarray:
+    """P (4, 5) real: the loads of :func:`load_coefficients` as
+    [L_A, L_B, M_A, M_B] = P @ [1, η, η², D, Dη] (D = D(ηc/2U), unsteady only;
+    its columns are 0 for the other models).  The same coefficients, term by
+    term, so that the solver evaluates the γ's with one matrix product."""
+    check_model(aero)
+    P = np.zeros((4, 5))
+    q_l = np.pi * rho * c * U
+    q_m = 0.5 * np.pi * rho * c * c * U * (0.5 + a)
+    if aero in ("steady", "quasi_steady"):
+        P[0, 0], P[2, 0] = q_l * U, q_m * U
+        if aero == "quasi_steady":
+            P[1, 1], P[3, 1] = q_l, q_m
+        return P
+    if U == 0:                           # every term with D carries a factor U
+        q_l = q_m = 0.0
+    circ = 0.5 * c * (0.5 - a)           # w_3/4 = U·A + circ·η·A + η·B
+    P[0] = [0.0, np.pi / 4 * rho * c * c * U, -np.pi / 8 * rho * c ** 3 * a, q_l * U, q_l * circ]
+    P[1] = [0.0, 0.0, np.pi / 4 * rho * c * c, 0.0, q_l]
+    P[2] = [0.0, -np.pi / 8 * rho * c ** 3 * U * (0.5 - a),
+            -np.pi / 16 * rho * c ** 4 * (0.125 + a * a), q_m * U, q_m * circ]
+    P[3] = [0.0, 0.0, np.pi / 8 * rho * c ** 3 * a, 0.0, q_m]
+    return P

@@ -19,7 +19,7 @@ from . import spatial
 from .params import Wing
 
 __all__ = ["functionals", "boundary_matrix", "characteristic", "characteristic_tm",
-           "CONFLUENCE_GAP"]
+           "characteristic_and_basis", "CONFLUENCE_GAP"]
 
 # state components
 H, H1, H2, H3, P, P1 = range(6)
@@ -85,6 +85,37 @@ def _apply(wing: Wing, eta, S):
     return D
 
 
+@functools.lru_cache(maxsize=256)
+def _stacked_functionals(wing: Wing) -> np.ndarray:
+    """(14, 24) real: R0 over R2's two η-dependent rows (BC9, BC10), so that
+    R0·S and R2·S come from one matrix product."""
+    R0, R2 = _functionals(wing)
+    R = np.vstack([R0, R2[8:10]])
+    R.flags.writeable = False
+    return R
+
+
+def _spatial(wing: Wing, aero: str, eta, U: float):
+    """D (N, 12, 12) and the parts of :func:`boundary_matrix` at ``eta`` (1-D).
+
+    The end states are built in the layout (24, N, 12) and their real and
+    imaginary parts (R is real) go through one real matrix product: the
+    solver calls this with a few η at a time, where the number of numpy calls,
+    not the arithmetic, is the cost.  D and S are (transposed) views.
+    """
+    g = spatial.gammas(wing, aero, eta, U)
+    lam_hat, lam, vec = spatial.spatial_roots(*g)
+    L = wing.span
+    St = spatial.end_states_t(lam, vec, wing.l1 / L, wing.l2 / L)
+    n = eta.shape[0]
+    M = (_stacked_functionals(wing) @ St.reshape(24, -1).view(np.float64)).view(complex)
+    M = M.reshape(14, n, 12)
+    D = M[:12]
+    D[8:10] += (eta * eta)[:, None] * M[12:]
+    parts = dict(gammas=g, lam_hat=lam_hat, lam=lam, vec=vec, S=St.transpose(1, 0, 2))
+    return D.transpose(1, 0, 2), parts
+
+
 def boundary_matrix(wing: Wing, aero: str, eta, U: float):
     """The scaled 12×12 boundary matrix D(η) in the exponential basis (Appendix C).
 
@@ -94,23 +125,11 @@ def boundary_matrix(wing: Wing, aero: str, eta, U: float):
     k = 0..2 growing toward the hinge, then decaying from the root), 6–11
     outboard likewise.
     """
-    eta = np.atleast_1d(np.asarray(eta, dtype=complex))
-    g = spatial.gammas(wing, aero, eta, U)
-    lam_hat, lam, vec = spatial.spatial_roots(*g)
-    L = wing.span
-    S = spatial.end_state_matrix(lam, vec, wing.l1 / L, wing.l2 / L)
-    parts = dict(gammas=g, lam_hat=lam_hat, lam=lam, vec=vec, S=S)
-    return _apply(wing, eta, S), parts
+    return _spatial(wing, aero, np.atleast_1d(np.asarray(eta, dtype=complex)), U)
 
 
-def _relative_gap(lam_hat):
-    a = np.abs(lam_hat)
-    gap = np.minimum(np.minimum(np.abs(lam_hat[:, 0] - lam_hat[:, 1]),
-                                np.abs(lam_hat[:, 0] - lam_hat[:, 2])),
-                     np.minimum(np.abs(lam_hat[:, 1] - lam_hat[:, 2]),
-                                a.min(-1)))      # λ̂ → 0: the ± pair of that root merges
-    scale = a.max(-1)
-    return gap / np.where(scale > 0, scale, 1.0)
+#: the cyclic successor and predecessor of root k = 0, 1, 2
+_NEXT, _PREV = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 def characteristic_tm(wing: Wing, aero: str, eta, U) -> np.ndarray:
@@ -136,24 +155,24 @@ def characteristic_tm(wing: Wing, aero: str, eta, U) -> np.ndarray:
         return logabs + np.log(sign)
 
 
-def _det3(E0, E1, E2):
-    """det of the 3×3 matrices with rows E0, E1, E2 (each (N, 3))."""
-    return (E0[:, 0] * (E1[:, 1] * E2[:, 2] - E1[:, 2] * E2[:, 1])
-            - E0[:, 1] * (E1[:, 0] * E2[:, 2] - E1[:, 2] * E2[:, 0])
-            + E0[:, 2] * (E1[:, 0] * E2[:, 1] - E1[:, 1] * E2[:, 0]))
-
-
 def _log_f(D, parts):
     """Eq. M30 from the exponential-basis D and its spatial solution; nan where
     the λ̂'s are too close for the exponential basis (caller falls back)."""
     lam_hat, lam, vec = parts["lam_hat"], parts["lam"], parts["vec"]
     sign, logabs = np.linalg.slogdet(D)
     B, A = vec[..., 1], vec[..., 0]
-    det_e = _det3(B, lam_hat * B, A)                    # columns = roots
+    # det E, E = [[B_k], [λ̂_k B_k], [A_k]], expanded along its last row:
+    # Σ_k A_k B_{k+1} B_{k+2} (λ̂_{k+2} - λ̂_{k+1}), k cyclic
+    diff = lam_hat[:, _PREV] - lam_hat[:, _NEXT]
+    det_e = (A * B[:, _NEXT] * B[:, _PREV] * diff).sum(-1)
+    a = np.abs(lam_hat)
+    scale = a.max(-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         out = (logabs + np.log(sign) + lam.sum(-1) - math.log(64.0)
-               - np.log(lam_hat).sum(-1) - 4.0 * np.log(det_e))
-    out[(_relative_gap(lam_hat) < CONFLUENCE_GAP) | ~np.isfinite(out)] = np.nan
+               - np.log(lam_hat.prod(-1)) - 4.0 * np.log(det_e))
+        # the relative gap of the λ̂'s (model.md §4.4); λ̂ → 0 merges a ± pair
+        gap = np.minimum(np.abs(diff).min(-1), a.min(-1)) / scale
+    out[~((gap >= CONFLUENCE_GAP) & np.isfinite(out))] = np.nan
     return out
 
 
@@ -170,7 +189,16 @@ def characteristic(wing: Wing, aero: str, eta, U: float) -> np.ndarray:
     Vectorised over ``eta`` (rad/s).
     """
     eta = np.atleast_1d(np.asarray(eta, dtype=complex))
-    return _with_fallback(wing, aero, eta, U, _log_f(*boundary_matrix(wing, aero, eta, U)))
+    return _with_fallback(wing, aero, eta, U, _log_f(*_spatial(wing, aero, eta, U)))
+
+
+def characteristic_and_basis(wing: Wing, aero: str, eta, U: float):
+    """(log F, D, S) at ``eta`` (1-D complex): :func:`characteristic` together
+    with the boundary matrix D (N, 12, 12) and end states S (N, 24, 12) of the
+    exponential basis at the same points, from one evaluation (Newton needs
+    all three: F for the step, D and S for the mode signature)."""
+    D, parts = _spatial(wing, aero, eta, U)
+    return _with_fallback(wing, aero, eta, U, _log_f(D, parts)), D, parts["S"]
 
 
 def _with_fallback(wing, aero, eta, U, out):

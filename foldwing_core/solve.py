@@ -23,7 +23,7 @@ from scipy.optimize import brentq
 from . import budget
 from .aero import check_model
 from .budget import SolverError, SolverTimeout, budgeted
-from .boundary import _log_f, _with_fallback, boundary_matrix, characteristic
+from .boundary import boundary_matrix, characteristic, characteristic_and_basis
 from .params import Wing
 
 __all__ = ["Root", "refine", "refine_many", "residual", "imaginary_axis_roots", "real_axis_roots",
@@ -77,6 +77,7 @@ def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: in
     multiple = np.zeros(n, bool)         # a step was ever doubled: near a multiple root
     capped = np.zeros(n, bool)           # the last step was cut to |η|/2
     active = np.arange(n)
+    stop = None
     for it in range(1, maxiter + 1):
         budget.check()
         e = eta[active]
@@ -84,9 +85,8 @@ def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: in
         scale = np.maximum(np.abs(e), 1e-3)
         h = 1e-7 * scale
         pts = np.concatenate([e, e + h, e - h])
-        D, parts = boundary_matrix(wing, aero, pts, U)
-        f = _with_fallback(wing, aero, pts, U, _log_f(D, parts)).reshape(3, -1)
-        D_last[active], S_last[active] = D[:m], parts["S"][:m]
+        f, D, S = characteristic_and_basis(wing, aero, pts, U)
+        f = f.reshape(3, -1)
         F0, Fp, Fm = np.exp(f - f[0].real)
         dF = (Fp - Fm) / (2 * h)
         bad = ~(np.isfinite(F0) & np.isfinite(dF) & (dF != 0))
@@ -114,12 +114,16 @@ def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: in
         done = ((np.abs(step) <= lim) | (err_after <= 1e-3 * lim)) & ~bad
         stop = done | bad
         conv[active[done]] = True
-        iters[active[stop]] = it
-        last[active[stop]] = np.where(bad, np.inf, np.abs(step))[stop]
+        out = active[stop]
+        iters[out] = it
+        last[out] = np.where(bad, np.inf, np.abs(step))[stop]
+        D_last[out], S_last[out] = D[:m][stop], S[:m][stop]
         active = active[~stop]
         if active.size == 0:
             break
     last[active] = np.abs(step_prev[active])
+    if active.size and stop is not None:
+        D_last[active], S_last[active] = D[:m][~stop], S[:m][~stop]
     return eta, conv, iters, last, D_last, S_last
 
 

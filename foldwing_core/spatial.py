@@ -12,17 +12,63 @@ with γ1 = L⁴(S_y η² + L_A)/EI, γ2 = L⁴(m η² + L_B)/EI,
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.linalg import expm
 
-from .aero import load_coefficients
+from .aero import MODELS, load_coefficients, load_polynomials, theodorsen
 from .params import Wing
 
-__all__ = ["gammas", "spatial_roots", "end_state_matrix", "state_matrix", "transfer"]
+__all__ = ["gammas", "gammas_direct", "spatial_roots", "end_state_matrix", "end_states_t",
+           "state_matrix", "transfer"]
 
 
 def gammas(wing: Wing, aero: str, eta, U: float):
-    """Non-dimensional γ1..γ4 (model.md Eq. M19) as arrays shaped like ``eta``."""
+    """Non-dimensional γ1..γ4 (model.md Eq. M19) as arrays shaped like ``eta``.
+
+    Evaluated as one product of a (4, 5) coefficient matrix with
+    [1, η, η², D, Dη] (the fixed cost per call matters to the solver, not the
+    arithmetic); :func:`gammas_direct` is the term-by-term form, through
+    :func:`~foldwing_core.aero.load_coefficients`, that the tests compare with.
+    ``U`` may be an array for the steady model (broadcast against ``eta``).
+    """
+    if np.ndim(U) or aero not in MODELS:
+        return gammas_direct(wing, aero, eta, U)
+    eta = np.asarray(eta, dtype=complex)
+    G = _gamma_polynomials(wing, aero, float(U))
+    e = eta.ravel()
+    if aero == "unsteady" and U > 0:
+        with np.errstate(over="ignore", invalid="ignore"):     # U → 0: η̄ → ∞ is handled
+            D = theodorsen(e * (wing.c / (2.0 * U)))
+        g = G @ np.array([np.ones_like(e), e, e * e, D, D * e])
+    else:
+        g = G[:, :3] @ np.array([np.ones_like(e), e, e * e])
+    return tuple(g.reshape((4,) + eta.shape))
+
+
+@functools.lru_cache(maxsize=64)
+def _gamma_polynomials(wing: Wing, aero: str, U: float) -> np.ndarray:
+    """G (4, 5): γ_i = G[i] @ [1, η, η², D, Dη] (Eq. M19 with the loads of aero.py).
+    Cached: a continuation step evaluates F a few times at one speed."""
+    P = load_polynomials(aero, U, wing.c, wing.a, wing.rho_inf)
+    L2 = wing.span ** 2
+    G = np.empty((4, 5))
+    G[0] = P[0] * (L2 * L2 / wing.EI)
+    G[1] = P[1] * (L2 * L2 / wing.EI)
+    G[2] = -P[2] * (L2 / wing.GJ)
+    G[3] = -P[3] * (L2 / wing.GJ)
+    G[0, 2] += L2 * L2 * wing.S_y / wing.EI
+    G[1, 2] += L2 * L2 * wing.m / wing.EI
+    G[2, 2] += L2 * wing.I_y / wing.GJ
+    G[3, 2] += L2 * wing.S_y / wing.GJ
+    G.flags.writeable = False
+    return G
+
+
+def gammas_direct(wing: Wing, aero: str, eta, U):
+    """γ1..γ4 term by term from the load coefficients (the reference form of
+    :func:`gammas`; also the one for an array of speeds)."""
     eta = np.asarray(eta, dtype=complex)
     L_A, L_B, M_A, M_B = load_coefficients(aero, eta, U, wing.c, wing.a, wing.rho_inf)
     e2 = eta * eta
@@ -35,7 +81,8 @@ def gammas(wing: Wing, aero: str, eta, U: float):
     return g1, g2, g3, g4
 
 
-_W3 = np.exp(2j * np.pi / 3)
+#: the cube roots of unity, 1, ω, ω̄ (1/ω = ω̄)
+_W3 = np.exp(2j * np.pi / 3 * np.array([0.0, 1.0, -1.0]))
 
 
 def _cubic_roots(a2, a1, a0):
@@ -47,32 +94,40 @@ def _cubic_roots(a2, a1, a0):
     only where it lowers the residual: near a double root it may not).  For
     large batches this is ~10x cheaper than companion-matrix eigenvalues, with
     smaller residuals (tests/test_exact_solution.py).
+
+    Degenerate cubics (a triple root, or roots at 0) give nan roots, not a
+    guess: λ̂ there are confluent or zero, where the caller uses the transfer
+    matrix anyway (model.md §4.4).  Written for few numpy calls: the solver
+    calls it with a handful of η at a time, where each call's fixed cost is
+    what counts.
     """
-    Q = (3 * a1 - a2 * a2) / 9
-    R = (9 * a2 * a1 - 27 * a0 - 2 * a2 ** 3) / 54
-    sq = np.sqrt(Q ** 3 + R * R)
-    W = np.where(np.abs(R + sq) >= np.abs(R - sq), R + sq, R - sq)
-    S = W ** (1 / 3)
+    n = a2.shape[0]
     with np.errstate(all="ignore"):
-        T = np.where(S != 0, -Q / S, 0)
-        x = np.stack([S + T, _W3 * S + T / _W3, S / _W3 + _W3 * T], -1) - (a2 / 3)[:, None]
-        x1 = np.take_along_axis(x, np.abs(x).argmax(-1)[:, None], -1)[:, 0]
-        c = np.where(x1 != 0, -a0 / x1, 0)             # product of the other two
+        Q = (3 * a1 - a2 * a2) / 9
+        R = (9 * a2 * a1 - 27 * a0 - 2 * a2 ** 3) / 54
+        sq = np.sqrt(Q ** 3 + R * R)
+        Rp, Rm = R + sq, R - sq
+        S = np.where(np.abs(Rp) >= np.abs(Rm), Rp, Rm) ** (1 / 3)
+        # S + T, ωS + ω̄T, ω̄S + ωT (T = -Q/S): keep the one of largest modulus
+        x = S[:, None] * _W3 - (Q / S)[:, None] * _W3.conj() - (a2 / 3)[:, None]
+        x1 = x.ravel()[np.abs(x).argmax(1) + _OFFSET3[:n]] if n <= _OFFSET3.size else \
+            np.take_along_axis(x, np.abs(x).argmax(1)[:, None], 1)[:, 0]
+        c = -a0 / x1                                    # product of the other two
         b = a2 + x1                                     # minus their sum
         d = np.sqrt(b * b - 4 * c)
-        q = np.where(np.abs(b + d) >= np.abs(b - d), -(b + d) / 2, -(b - d) / 2)
-        x = np.stack([x1, q, np.where(q != 0, c / q, 0)], -1)
+        bp, bm = b + d, b - d
+        q = -0.5 * np.where(np.abs(bp) >= np.abs(bm), bp, bm)
+        x = np.array([x1, q, c / q]).T
         A2, A1, A0 = a2[:, None], a1[:, None], a0[:, None]
-
-        def poly(x):
-            return ((x + A2) * x + A1) * x + A0
-        p = poly(x)
-        dp = (3 * x + 2 * A2) * x + A1
-        step = np.where(dp != 0, p / dp, 0)
-        polished = x - np.where(np.isfinite(step), step, 0)
+        p = ((x + A2) * x + A1) * x + A0
+        polished = x - p / ((3 * x + 2 * A2) * x + A1)
         # near a double root p' ≈ 0 and the step can throw a root far away:
-        # keep the polish only where it lowers the residual
-        return np.where(np.abs(poly(polished)) < np.abs(p), polished, x)
+        # keep the polish only where it lowers the residual (nan: it does not)
+        return np.where(np.abs(((polished + A2) * polished + A1) * polished + A0) < np.abs(p),
+                        polished, x)
+
+
+_OFFSET3 = 3 * np.arange(4096)
 
 
 def spatial_roots(g1, g2, g3, g4):
@@ -89,23 +144,46 @@ def spatial_roots(g1, g2, g3, g4):
     lam : (N, 3) complex, λ* = sqrt(λ̂*) with Re λ* ≥ 0
     vec : (N, 3, 2) complex, [A, B] per root
     """
-    g1, g2, g3, g4 = (np.atleast_1d(np.asarray(g, dtype=complex))[:, None]
-                      for g in (g1, g2, g3, g4))
-    lam_hat = _cubic_roots(-g3[:, 0], g2[:, 0], (g1 * g4 - g2 * g3)[:, 0])
+    g1, g2, g3, g4 = (np.atleast_1d(np.asarray(g, dtype=complex)) for g in (g1, g2, g3, g4))
+    lam_hat = _cubic_roots(-g3, g2, g1 * g4 - g2 * g3)
     lam = np.sqrt(lam_hat)               # principal branch: Re ≥ 0
-    aa, ba = g4 + 0 * lam_hat, lam_hat - g3      # row [γ4, λ̂-γ3]
-    ab, bb = g2 + lam_hat ** 2, -g1 + 0 * lam_hat   # row [γ2+λ̂², -γ1]
-    ra = np.maximum(np.abs(aa), np.abs(ba)) / (np.abs(g4) + np.abs(lam_hat) + np.abs(g3))
-    rb = np.maximum(np.abs(ab), np.abs(bb)) / (np.abs(g2) + np.abs(lam_hat) ** 2 + np.abs(g1))
-    use_a = ra >= rb
-    A, B = np.where(use_a, aa, ab), np.where(use_a, ba, bb)
-    big = np.where(np.abs(A) >= np.abs(B), A, B)
+    g1, g2, g3, g4 = g1[:, None], g2[:, None], g3[:, None], g4[:, None]
+    vec = np.empty(lam_hat.shape + (2,), complex)
     with np.errstate(all="ignore"):
-        return lam_hat, lam, np.stack([A / big, B / big], axis=-1)
+        ba = lam_hat - g3                # row [γ4, λ̂-γ3]
+        ab = g2 + lam_hat * lam_hat      # row [γ2+λ̂², -γ1]
+        abs_lh, abs_g4, abs_ba, abs_ab, abs_g1 = (np.abs(v) for v in (lam_hat, g4, ba, ab, g1))
+        ra = np.maximum(abs_g4, abs_ba) / (abs_g4 + abs_lh + np.abs(g3))
+        rb = np.maximum(abs_ab, abs_g1) / (np.abs(g2) + abs_lh * abs_lh + abs_g1)
+        use_a = ra >= rb
+        A = np.where(use_a, g4, ab)
+        B = np.where(use_a, ba, -g1)
+        big = np.where(np.where(use_a, abs_g4 >= abs_ba, abs_ab >= abs_g1), A, B)
+        vec[..., 0], vec[..., 1] = A / big, B / big
+    return lam_hat, lam, vec
 
 
 #: d/dy* of e^{-λy*} flips the sign of the odd derivatives in [h, h', h'', h''', φ, φ']
-_ODD = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])[None, :, None]
+_ODD = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])[:, None, None]
+
+
+def end_states_t(lam, vec, ell1: float, ell2: float) -> np.ndarray:
+    """The end states of :func:`end_state_matrix` laid out (24, N, 12), so that
+    R·S for all N points is a single matrix product (the solver's layout)."""
+    A, B = vec[..., 0], vec[..., 1]
+    muB = lam * B
+    mu2B = muB * lam
+    wp = np.array([B, muB, mu2B, mu2B * lam, A, lam * A])     # (6, N, 3)
+    wm = wp * _ODD
+    S = np.zeros((24, lam.shape[0], 12), dtype=complex)
+    for seg, ell in ((0, ell1), (1, ell2)):
+        decay = np.exp(-ell * lam)                          # |.| ≤ 1
+        r, c = 12 * seg, 6 * seg
+        S[r:r + 6, :, c:c + 3] = wp * decay                 # at y* = 0
+        S[r:r + 6, :, c + 3:c + 6] = wm
+        S[r + 6:r + 12, :, c:c + 3] = wp                    # at y* = ℓ*
+        S[r + 6:r + 12, :, c + 3:c + 6] = wm * decay
+    return S
 
 
 def end_state_matrix(lam, vec, ell1: float, ell2: float) -> np.ndarray:
@@ -116,21 +194,9 @@ def end_state_matrix(lam, vec, ell1: float, ell2: float) -> np.ndarray:
     v_k e^{-λ*_k y*} (Re λ* ≥ 0), so every entry is bounded by the eigenvector
     entries: nothing overflows however stiff the wing (model.md §4.3).
     The off-diagonal blocks (one segment's states in the other's columns) are 0.
+    (A view of :func:`end_states_t`.)
     """
-    A, B = vec[..., 0][:, None, :], vec[..., 1][:, None, :]
-    mu = lam[:, None, :]
-    mu2 = mu * mu
-    wp = np.concatenate([B, mu * B, mu2 * B, mu2 * mu * B, A, mu * A], axis=1)   # (N, 6, 3)
-    wm = wp * _ODD
-    S = np.zeros((lam.shape[0], 24, 12), dtype=complex)
-    for seg, ell in ((0, ell1), (1, ell2)):
-        decay = np.exp(-lam * ell)[:, None, :]          # |.| ≤ 1
-        r, c = 12 * seg, 6 * seg
-        S[:, r:r + 6, c:c + 3] = wp * decay              # at y* = 0
-        S[:, r:r + 6, c + 3:c + 6] = wm
-        S[:, r + 6:r + 12, c:c + 3] = wp                 # at y* = ℓ*
-        S[:, r + 6:r + 12, c + 3:c + 6] = wm * decay
-    return S
+    return end_states_t(lam, vec, ell1, ell2).transpose(1, 0, 2)
 
 
 def state_matrix(g1, g2, g3, g4):
