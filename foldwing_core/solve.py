@@ -89,34 +89,40 @@ def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: in
         f = f.reshape(3, -1)
         F0, Fp, Fm = np.exp(f - f[0].real)
         dF = (Fp - Fm) / (2 * h)
-        bad = ~(np.isfinite(F0) & np.isfinite(dF) & (dF != 0))
         with np.errstate(all="ignore"):
-            step = np.where(bad, 0, -F0 / np.where(bad, 1, dF))
+            step = -F0 / dF
+            bad = ~(np.isfinite(step) & np.isfinite(dF))    # F0 or F' not finite, or F' = 0
+            step[bad] = 0
             sp = step_prev[active]
-            ratio = np.abs(step) / np.where(sp == 0, np.inf, np.abs(sp))
-            double = (ratio > 0.4) & (ratio < 0.6) & (np.abs(np.angle(step / np.where(sp == 0, 1, sp))) < 0.2)
+            a_step = np.abs(step)
+            ratio = a_step / np.abs(sp)                   # nan or inf where sp = 0: no rate yet
+            double = (ratio > 0.4) & (ratio < 0.6) & (np.abs(np.angle(step / sp)) < 0.2)
             # error left after a quadratically converging step: K|step|²,
             # K = |step|/|step_prev|² measured from the last two steps
             # (not near a multiple root, where the rate says nothing of the error)
-            multiple[active] |= double
-            quad = ((sp != 0) & (ratio < 0.1) & (np.abs(step) <= 1e-4 * scale)
-                    & ~multiple[active] & ~capped[active])
-            err_after = np.where(quad, ratio * ratio * np.abs(step), np.inf)
-        step = np.where(double, 2.0 * step, step)              # multiplicity-2 acceleration
-        big = np.abs(step) > 0.5 * scale
-        step = np.where(big, step * 0.5 * scale / np.where(big, np.abs(step), 1), step)
+            near_multiple = multiple[active] | double
+            multiple[active] = near_multiple
+            quad = (ratio < 0.1) & (a_step <= 1e-4 * scale) & ~near_multiple & ~capped[active]
+            err_after = np.where(quad, ratio * ratio * a_step, np.inf)
+        if double.any():
+            step[double] *= 2.0                           # multiplicity-2 acceleration
+            a_step = np.abs(step)
+        big = a_step > 0.5 * scale
+        if big.any():
+            step[big] *= 0.5 * scale[big] / a_step[big]
+            a_step = np.abs(step)
         capped[active] = big             # a capped step is no measure of the rate
         e = e + step
         eta[active] = e
         step_prev[active] = step
         lim = np.maximum(tol * np.abs(e), atol)
         # the estimate is asymptotic: held to 1e-3 of the tolerance for a margin
-        done = ((np.abs(step) <= lim) | (err_after <= 1e-3 * lim)) & ~bad
+        done = ((a_step <= lim) | (err_after <= 1e-3 * lim)) & ~bad
         stop = done | bad
         conv[active[done]] = True
         out = active[stop]
         iters[out] = it
-        last[out] = np.where(bad, np.inf, np.abs(step))[stop]
+        last[out] = np.where(bad, np.inf, a_step)[stop]
         D_last[out], S_last[out] = D[:m][stop], S[:m][stop]
         active = active[~stop]
         if active.size == 0:
