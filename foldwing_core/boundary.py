@@ -141,7 +141,10 @@ def characteristic_tm(wing: Wing, aero: str, eta, U) -> np.ndarray:
     may be an array broadcast against ``eta`` (the static problem over speeds).
     """
     eta = np.atleast_1d(np.asarray(eta, dtype=complex))
-    g = np.broadcast_arrays(*spatial.gammas(wing, aero, eta, U))
+    # term by term, for a scalar U as for an array: the static scan over an
+    # array of speeds and its refinement at one speed must see the same F,
+    # to the last bit, or a scan point that is itself a root has two signs
+    g = np.broadcast_arrays(*spatial.gammas_direct(wing, aero, eta, U))
     K = spatial.state_matrix(*g)
     L = wing.span
     S = np.zeros((K.shape[0], 24, 12), dtype=complex)

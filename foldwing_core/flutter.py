@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq
+from .brent import brentq
 
 from .aero import check_model
 from .boundary import characteristic, characteristic_tm

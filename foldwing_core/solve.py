@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq
+from .brent import brentq
 
 from . import budget
 from .aero import check_model

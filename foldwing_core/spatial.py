@@ -15,7 +15,6 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from scipy.linalg import expm
 
 from .aero import MODELS, load_coefficients, load_polynomials, theodorsen
 from .params import Wing
@@ -214,4 +213,5 @@ def state_matrix(g1, g2, g3, g4):
 
 def transfer(K, y: float):
     """Transfer matrix expm(K* y*) (N, 6, 6): state at y* from state at 0."""
+    from scipy.linalg import expm        # only the fallback needs it: not at import
     return expm(K * y)

@@ -70,3 +70,31 @@ def test_vanishing_airspeed_is_still_air():
     zero = load_coefficients("unsteady", eta, 0.0, 0.08, 0.0, 1.225)
     for x, y in zip(tiny, zero):
         assert np.allclose(x, y, rtol=1e-14, atol=1e-300)
+
+
+@pytest.mark.parametrize("aero", ["steady", "quasi_steady", "unsteady"])
+@pytest.mark.parametrize("U", [0.0, 1e-300, 0.7, 25.0, 300.0])
+def test_gamma_polynomials_equal_the_load_coefficients(aero, U):
+    """The solver's γ's (one product of a coefficient matrix with [1, η, η², D, Dη])
+    against the γ's written term by term from load_coefficients (model.md Eq. M19),
+    over η across the plane (damped, growing, near 0, large)."""
+    from foldwing_core import presets
+    from foldwing_core.spatial import gammas, gammas_direct
+    rng = np.random.default_rng(11)
+    eta = 10 ** rng.uniform(-3, 4, 60) * np.exp(1j * rng.uniform(-3.0, 3.0, 60))
+    for wing in (presets.duke(0.4), presets.goland(), presets.duke(1.2, k=3.0)):
+        fast = np.array(gammas(wing, aero, eta, U))
+        ref = np.array(gammas_direct(wing, aero, eta, U))
+        # each γ is a sum of terms; round-off is relative to the largest term
+        size = np.abs(np.array(gammas_direct(wing, aero, np.abs(eta), U))) + np.abs(ref)
+        assert np.all(np.abs(fast - ref) <= 1e-14 * size)
+
+
+def test_theodorsen_fast_path_equals_the_general_one():
+    """One Bessel call for both orders (the solver's path) against the
+    element-by-element path with its special cases."""
+    rng = np.random.default_rng(4)
+    z = 10 ** rng.uniform(-6, 7.9, 300) * np.exp(1j * rng.uniform(-3.1, 3.1, 300))
+    fast = theodorsen(z)
+    general = np.array([theodorsen(np.array([v, 0.0]))[0] for v in z])   # a 0 forces the general path
+    assert np.array_equal(fast, general)
