@@ -1,9 +1,13 @@
-"""Core speed benchmarks (issue 5), measured side by side in one run.
+"""Core speed benchmarks (issues 5 and 17), measured side by side in one run.
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_core.py [--quick]
+    python benchmarks/bench_core.py [--quick]
 
-Prints three tables: (1) the targets — case, ours, baseline, ratio, accuracy;
-(2) ours against the paper's grid method at equal accuracy; (3) cost growth.
+Prints: the p-k comparison (benchmarks/pk_baseline.py: assumed modes +
+Theodorsen + p-k, a ladder of modes and tolerances against the converged
+exact flutter speed); (1) the targets — case, ours, baseline, ratio,
+accuracy; (2) ours against the paper's grid method at equal accuracy;
+(3) cost growth.  Run it as a user runs the library (no thread variables);
+the header says which BLAS thread setting was in force.
 Absolute seconds drift on a shared machine (the load average is printed);
 the ratios, measured in the same run, are what to quote.  Times are the best
 of ``REPEAT`` runs (the locus target: the median of 9), each from a cold start
@@ -25,6 +29,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import subprocess
 import sys
 import time
 
@@ -33,6 +38,11 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from foldwing_core import eigenvalues, flutter_boundary, loci, presets  # noqa: E402
 from foldwing_core.solve import _newton, _still_air, box_roots, grid_roots, search_box  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(__file__))
+import pk_baseline  # noqa: E402
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 
 REPEAT = 3
 
@@ -65,7 +75,7 @@ def locus_case(wing):
         for e in lc.eta[i]:
             e = e if e.imag >= 0 else e.conjugate()
             err = max(err, np.abs(ref - e).min() / abs(e))
-    return (f"unsteady locus: {len(speeds)} speeds x 6 modes (median)", t, None, 0.2,
+    return (f"unsteady locus: {len(speeds)} speeds x 6 modes (median)", t, None, 0.05,
             f"further Newton step <= {step:.0e}|eta|; vs global search {err:.0e}")
 
 
@@ -77,8 +87,55 @@ def fig7_case(step):
     n = 3 * len(psi)
     ok = all(r.converged for b in bs for r in b.results)
     found = sum(int(np.isfinite(b.speed).sum()) for b in bs)
-    return (f"Fig. 7: {n} flutter points, 2 processes", t, None, 20.0 * n / 273,
+    return (f"Fig. 7: {n} flutter points, 2 processes", t, None, 5.0 * n / 273,
             f"{found}/{n} found, all converged: {ok}, U to 1e-6")
+
+
+def envelope_case():
+    """The node's default envelope (46 fold angles x 121 speeds x 6 modes,
+    unsteady, 2 spawned workers), built cold: new processes, no cache."""
+    from foldwing_ros.envelope import EnvelopeBuild, Grid
+    g = Grid()
+    t = time.perf_counter()
+    env = EnvelopeBuild(presets.duke(), "unsteady", g, 2).result()
+    t = time.perf_counter() - t
+    n = len(g.psi) * len(g.speeds)
+    return (f"envelope build, default grid ({len(g.psi)} x {len(g.speeds)} x {g.n_modes}), cold",
+            t, None, 2.0, f"{n} grid points, all converged: {bool(np.all(env.converged))}")
+
+
+def cli_case(repeat=3):
+    """The whole process of `foldwing flutter --preset duke --fold-angle 30
+    --aero unsteady`, best of ``repeat`` (this tree's package, the caller's environment)."""
+    cmd = [sys.executable, "-m", "foldwing_core", "flutter", "--preset", "duke",
+           "--fold-angle", "30", "--aero", "unsteady"]
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    best, out = math.inf, ""
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
+        best = min(best, time.perf_counter() - t)
+    row = next(line for line in out.splitlines() if line.strip().startswith("30.00"))
+    return ("CLI cold start: foldwing flutter --preset duke ... 30 deg", best, None, 1.0,
+            f"U_F = {row.split()[3]} m/s, whole process")
+
+
+def pk_rows(repeat):
+    """The p-k comparison (printed by pk_baseline) as target rows: ours
+    against the cheapest p-k that reaches 1e-6 on the flutter speed."""
+    out = []
+    goland = presets.goland()
+    locked = presets.duke(0.0, k=math.inf)
+    for name, wing, u_max, du in (("Goland", goland, 160.0, 10.0),
+                                  ("duke psi=0, hinge locked", locked, 60.0, 5.0)):
+        r = pk_baseline.compare(f"{name} wing", wing, u_max, du, repeat)
+        pk = r["pk"]
+        out.append((f"flutter speed vs p-k at 1e-6: {name}", r["ours"][0], pk[1] if pk else None,
+                    "pk", f"ours {r['err_ours']:.0e}; {pk[0]} {pk[3]:.0e}" if pk
+                    else "p-k never reached 1e-6"))
+    print("\n   (the duke wing as built, k = 0.55 N*m/rad, has a kink at the hinge: no single "
+          "cantilever basis spans it, so p-k was compared with the hinge locked)")
+    return out
 
 
 def grid_ladder(quick):
@@ -149,24 +206,36 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true",
                     help="Fig. 7 at 5 deg steps, grid up to 800 x 800, smaller envelopes (~1 min)")
     args = ap.parse_args(argv)
+    blas = {k: os.environ[k] for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+            if k in os.environ}
     print(f"foldwing core benchmark, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")
-    rows = [locus_case(presets.duke(math.radians(30))), fig7_case(5 if args.quick else 1)]
+          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}, "
+          f"thread variables: {blas or 'none'}")
+    rows = pk_rows(1 if args.quick else REPEAT)
+    rows += [locus_case(presets.duke(math.radians(30))), fig7_case(5 if args.quick else 1)]
+    try:
+        rows.append(envelope_case())
+    except ImportError as exc:                      # the core alone is installed
+        print(f"   (envelope build skipped: {exc})")
+    rows.append(cli_case())
     title, t_ours, ladder = grid_ladder(args.quick)
     eps = 1e-4 if args.quick else 1e-6
     hit = first_at(ladder, eps)
     rows.append((f"3 eigenvalues, grid at equal accuracy {eps:.0e}", t_ours,
                  hit[1] if hit else None, None,
                  f"ours 1e-10; grid {hit[0]} x {hit[0]}" if hit else "grid never got there"))
-    print(f"\n1. targets\n   {'case':44} {'ours [s]':>9} {'baseline [s]':>12} "
-          f"{'ratio / target':>16}  {'met':4} accuracy")
+    print(f"\n1. targets (load average now {os.getloadavg()[0]:.2f})\n   {'case':56} {'ours [s]':>9} "
+          f"{'baseline [s]':>12} {'ratio / target':>16}  {'met':4} accuracy")
     for case, ours, base, target, acc in rows:
-        if target is not None:
+        if target == "pk":
+            b = f"{base:.3f}" if base else "-"
+            r, met = (f"{base / ours:.2f}x >= 5x", base / ours >= 5) if base else ("-", False)
+        elif target is not None:
             b, r, met = "-", f"<= {target:.2f} s", ours <= target
         else:
             b = f"{base:.2f}" if base else "-"
             r, met = (f"{base / ours:.0f}x >= 1000x", base / ours >= 1000) if base else ("-", False)
-        print(f"   {case:44} {ours:9.3f} {b:>12} {r:>16}  {'yes' if met else 'NO':4} {acc}")
+        print(f"   {case:56} {ours:9.3f} {b:>12} {r:>16}  {'yes' if met else 'NO':4} {acc}")
     print_grid_table(title, t_ours, ladder)
     growth_table(args.quick)
 

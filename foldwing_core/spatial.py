@@ -94,11 +94,10 @@ def _cubic_roots(a2, a1, a0):
     large batches this is ~10x cheaper than companion-matrix eigenvalues, with
     smaller residuals (tests/test_exact_solution.py).
 
-    Degenerate cubics (a triple root, or roots at 0) give nan roots, not a
-    guess: λ̂ there are confluent or zero, where the caller uses the transfer
-    matrix anyway (model.md §4.4).  Written for few numpy calls: the solver
-    calls it with a handful of η at a time, where each call's fixed cost is
-    what counts.
+    Written for few numpy calls: the solver calls it with a handful of η at
+    a time, where each call's fixed cost is what counts.  Degenerate cubics
+    (a triple root, or roots at 0, where a division is 0/0) are redone by
+    :func:`_cubic_roots_guarded`.
     """
     n = a2.shape[0]
     with np.errstate(all="ignore"):
@@ -117,6 +116,8 @@ def _cubic_roots(a2, a1, a0):
         bp, bm = b + d, b - d
         q = -0.5 * np.where(np.abs(bp) >= np.abs(bm), bp, bm)
         x = np.array([x1, q, c / q]).T
+        if not np.isfinite(x).all():
+            return _cubic_roots_guarded(a2, a1, a0)
         A2, A1, A0 = a2[:, None], a1[:, None], a0[:, None]
         p = ((x + A2) * x + A1) * x + A0
         polished = x - p / ((3 * x + 2 * A2) * x + A1)
@@ -127,6 +128,32 @@ def _cubic_roots(a2, a1, a0):
 
 
 _OFFSET3 = 3 * np.arange(4096)
+
+
+def _cubic_roots_guarded(a2, a1, a0):
+    """:func:`_cubic_roots` with every division guarded (a zero divisor gives
+    the root 0), for degenerate cubics: at λ̂ = 0 (η = 0, say) the basis is
+    degenerate and F comes from the transfer matrix, but mode shapes and
+    signatures still get finite (if meaningless) columns, not nan."""
+    with np.errstate(all="ignore"):
+        Q = (3 * a1 - a2 * a2) / 9
+        R = (9 * a2 * a1 - 27 * a0 - 2 * a2 ** 3) / 54
+        sq = np.sqrt(Q ** 3 + R * R)
+        S = np.where(np.abs(R + sq) >= np.abs(R - sq), R + sq, R - sq) ** (1 / 3)
+        T = np.where(S != 0, -Q / S, 0)
+        x = S[:, None] * _W3 + T[:, None] * _W3.conj() - (a2 / 3)[:, None]
+        x1 = np.take_along_axis(x, np.abs(x).argmax(1)[:, None], 1)[:, 0]
+        c = np.where(x1 != 0, -a0 / x1, 0)
+        b = a2 + x1
+        d = np.sqrt(b * b - 4 * c)
+        q = -0.5 * np.where(np.abs(b + d) >= np.abs(b - d), b + d, b - d)
+        x = np.stack([x1, q, np.where(q != 0, c / q, 0)], -1)
+        A2, A1, A0 = a2[:, None], a1[:, None], a0[:, None]
+        p = ((x + A2) * x + A1) * x + A0
+        step = p / ((3 * x + 2 * A2) * x + A1)
+        polished = x - np.where(np.isfinite(step), step, 0)
+        return np.where(np.abs(((polished + A2) * polished + A1) * polished + A0) < np.abs(p),
+                        polished, x)
 
 
 def spatial_roots(g1, g2, g3, g4):
