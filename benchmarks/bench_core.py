@@ -129,6 +129,7 @@ def pk_rows(repeat):
     for name, wing, u_max, du in (("Goland", goland, 160.0, 10.0),
                                   ("duke psi=0, hinge locked", locked, 60.0, 5.0)):
         r = pk_baseline.compare(f"{name} wing", wing, u_max, du, repeat)
+        pk_baseline.damped_roots(f"{name} wing", wing, r["U_ref"])
         pk = r["pk"]
         out.append((f"flutter speed vs p-k at 1e-6: {name}", r["ours"][0], pk[1] if pk else None,
                     "pk", f"ours {r['err_ours']:.0e}; {pk[0]} {pk[3]:.0e}" if pk
