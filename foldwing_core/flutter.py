@@ -24,10 +24,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from .brent import brentq
 
 from .aero import check_model
 from .boundary import characteristic, characteristic_tm
+from .brent import brentq
 from .budget import budgeted
 from .loci import Loci, loci
 from .params import Wing

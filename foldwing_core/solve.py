@@ -18,12 +18,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from .brent import brentq
 
 from . import budget
 from .aero import check_model
 from .budget import SolverError, SolverTimeout, budgeted
 from .boundary import boundary_matrix, characteristic, characteristic_and_basis
+from .brent import brentq
 from .params import Wing
 
 __all__ = ["Root", "refine", "refine_many", "residual", "imaginary_axis_roots", "real_axis_roots",
