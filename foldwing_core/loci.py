@@ -19,10 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .brent import brentq
-
 from .aero import check_model
 from .boundary import characteristic_tm
+from .brent import brentq
 from .budget import SolverTimeout, budgeted
 from .modes import _signature_near_root, end_states
 from .params import Wing
