@@ -789,7 +789,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="foldwing",
                 description="Exact flutter eigenvalues of a two-segment folding wing "
                             "(Liska & Dowell 2009). Fold angles in degrees; all else SI.",
-                epilog="Session tools (foldwing_ros, need mcap): foldwing mcap recover FILE, "
+                epilog="Design studies (need dask, pyarrow): foldwing study run STUDY.yaml -o OUT, "
+                       "foldwing study plot OUT --x X --y Y -o PNG. "
+                       "Session tools (foldwing_ros, need mcap): foldwing mcap recover FILE, "
                        "foldwing mcap info FILE, foldwing replay FILE.")
     p.add_argument("--version", action="version", version=f"foldwing {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -849,6 +851,9 @@ def _main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] in ("mcap", "replay"):
         return _session_tools(argv)
+    if argv and argv[0] == "study":                  # design studies: study_cli.py
+        from .study_cli import main as study_main
+        return study_main(argv[1:])
     args = build_parser().parse_args(argv)
     with warnings.catch_warnings():
         # The core evaluates log F where F can be exactly 0 (log 0 = -inf is then the

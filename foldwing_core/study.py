@@ -1,0 +1,728 @@
+"""Design studies: flutter over a parameter space, on Dask distributed (docs/cli.md, "Studies").
+
+A *study file* (YAML) names a base wing, the parameters to vary — any Wing
+field, the fold angle in degrees, the aero model — each as a list, a range or
+a seeded space-filling sample, and what to compute per point.  The points are
+the Cartesian product of the listed/ranged parameters with the sample.
+
+:func:`run_study` evaluates them on a Dask cluster (an embedded
+``LocalCluster`` on this machine's cores by default, or an existing scheduler)
+in chunks of points, one task per chunk.  The client writes each finished chunk
+as one Parquet file ``part-NNNNNN.parquet`` in the output directory (atomically:
+written aside, then renamed), so an interrupted or crashed study resumes
+where it stopped and no recorded point is computed again.  A point that fails
+or runs past its time budget is recorded with its reason; it never stops the
+study.  A chunk that kills its worker (Dask retries it on another first) is
+split into single points, so only the point that kills workers is lost.
+
+One tidy row per point; units in the column names; the study file, its
+digest and the library version in every file's metadata.
+``load_results(OUT)`` (or ``pandas.read_parquet(OUT)``) reads the dataset.
+
+This module imports dask, pyarrow and pandas only where they are used, so
+``import foldwing_core`` stays numpy/scipy only.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import os
+import time
+import uuid
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import __version__, presets
+from .aero import MODELS
+from .budget import SolverTimeout
+from .flutter import flutter
+from .params import Wing
+from .wingfile import WingFileError, _parse, load_wing, wing_from_record, wing_to_record
+
+__all__ = ["Study", "StudyError", "load_study", "parse_study", "study_points", "run_study",
+           "load_results", "evaluate_point", "COLUMN", "SCHEMA"]
+
+SCHEMA = "foldwing-study/1"
+
+#: Study parameter → its column in the results (units in the name).  ``a`` is
+#: dimensionless (the elastic axis in semichords aft of mid-chord).
+COLUMN = {"c": "c_m", "l1": "l1_m", "l2": "l2_m", "m": "m_kg_per_m", "S_y": "S_y_kg",
+          "I_y": "I_y_kg_m", "EI": "EI_N_m2", "GJ": "GJ_N_m2", "a": "a",
+          "k": "k_N_m_per_rad", "fold_angle_deg": "fold_angle_deg",
+          "rho_inf": "rho_inf_kg_per_m3"}
+#: The unit of each parameter as it appears after "_per_" in a derivative column.
+_PER = {"c": "m", "l1": "m", "l2": "m", "m": "kg_per_m", "S_y": "kg", "I_y": "kg_m",
+        "EI": "N_m2", "GJ": "N_m2", "a": "", "k": "N_m_per_rad", "fold_angle_deg": "deg",
+        "rho_inf": "kg_per_m3"}
+#: Friendlier names accepted by ``foldwing study plot --x/--y``.
+ALIASES = {"hinge_stiffness": "k", "fold_angle": "fold_angle_deg", "chord": "c",
+           "air_density": "rho_inf", "elastic_axis": "a", "bending_rigidity": "EI",
+           "torsional_rigidity": "GJ", "mass": "m"}
+
+_COMPUTE_DEFAULTS = {"u_max": 60.0, "n_modes": 6, "du": None, "time_budget": 120.0,
+                     "sensitivities": []}
+_SAMPLERS = ("sobol", "lhs")
+_MAX_POINTS = 10_000_000
+_MAX_CHUNK = 64
+
+
+class StudyError(ValueError):
+    """A study file or output directory that cannot be used (the message says why)."""
+
+
+# =========================================================================== the study file
+@dataclass(frozen=True)
+class Study:
+    """A parsed study file.
+
+    Attributes
+    ----------
+    text : str
+        The file as given (stored in the results' metadata).
+    base : dict
+        The base wing as a wing-file record (SI, fold angle in degrees).
+    source : str
+        "preset:NAME" or "file:PATH".
+    grid : dict
+        parameter → tuple of values (Cartesian product), in the study's units.
+    sample : dict
+        parameter → (low, high, log) jointly sampled; empty if none.
+    sampler : tuple
+        (method, n, seed) of the sample, or None.
+    compute : dict
+        u_max (m/s), n_modes, du (m/s or None), time_budget (s per point),
+        sensitivities (parameter names).
+    chunk_size : int | None
+        Points per task; None chooses from the cluster's size at the first run.
+    """
+    text: str
+    base: dict
+    source: str
+    grid: dict
+    sample: dict
+    sampler: tuple | None
+    compute: dict
+    chunk_size: int | None = None
+
+    @property
+    def digest(self) -> str:
+        """sha256 of what defines the points and their results (not the chunking)."""
+        key = json.dumps([self.base, {k: list(v) for k, v in self.grid.items()},
+                          self.sample, self.sampler, self.compute], sort_keys=True,
+                         default=str)
+        return hashlib.sha256(key.encode()).hexdigest()
+
+    @property
+    def parameters(self) -> list:
+        """The varied parameters, grid first, then sampled."""
+        return list(self.grid) + list(self.sample)
+
+
+def _num(src, name, v, allow_inf=False):
+    if isinstance(v, str) and allow_inf and v.strip().lower() in ("inf", ".inf", "+inf"):
+        return math.inf
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise StudyError(f"{src}: {name} = {v!r} is not a number"
+                         + (' (or "inf")' if allow_inf else ""))
+    x = float(v)
+    if math.isnan(x) or (math.isinf(x) and not allow_inf):
+        raise StudyError(f"{src}: {name} = {v!r} is not finite")
+    return x
+
+
+def _values(src, name, spec):
+    """A grid parameter's values, or None if ``spec`` is a sample range."""
+    where = f"{src}: vary.{name}"
+    if name == "aero":
+        vals = spec if isinstance(spec, list) else [spec]
+        for v in vals:
+            if v not in MODELS:
+                raise StudyError(f"{where}: {v!r} is not a model; allowed: {', '.join(MODELS)}")
+        return tuple(vals)
+    if isinstance(spec, dict) and "values" in spec:
+        spec = spec["values"]
+    if not isinstance(spec, (list, dict)):
+        spec = [spec]
+    if isinstance(spec, list):
+        if not spec:
+            raise StudyError(f"{where}: the list is empty")
+        return tuple(_num(where, name, v, allow_inf=name == "k") for v in spec)
+    keys = set(spec)
+    log = spec.get("log", False)
+    if not isinstance(log, bool):
+        raise StudyError(f"{where}: log = {log!r}; expected true or false")
+    if keys <= {"low", "high", "log"} and {"low", "high"} <= keys:
+        lo, hi = (_num(where, k, spec[k]) for k in ("low", "high"))
+        if not lo < hi or (log and lo <= 0):
+            raise StudyError(f"{where}: needs low < high" + (" and low > 0 (log)" if log else ""))
+        return None
+    if keys <= {"start", "stop", "num", "log"} and {"start", "stop", "num"} <= keys:
+        a, b = _num(where, "start", spec["start"]), _num(where, "stop", spec["stop"])
+        n = spec["num"]
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= _MAX_POINTS:
+            raise StudyError(f"{where}: num = {n!r}; expected an integer in [1, {_MAX_POINTS}]")
+        if log and not (a > 0 and b > 0):
+            raise StudyError(f"{where}: a log range needs start > 0 and stop > 0")
+        vals = np.geomspace(a, b, n) if log else np.linspace(a, b, n)
+        return tuple(float(v) for v in vals)
+    if keys <= {"start", "stop", "step"} and keys == {"start", "stop", "step"}:
+        a, b, s = (_num(where, k, spec[k]) for k in ("start", "stop", "step"))
+        if not (s > 0 and b >= a):
+            raise StudyError(f"{where}: needs step > 0 and stop ≥ start")
+        count = int(math.floor((b - a) / s * (1 + 1e-12) + 1e-9)) + 1
+        if count > _MAX_POINTS:
+            raise StudyError(f"{where}: {count} values; at most {_MAX_POINTS}")
+        return tuple(float(a + s * i) for i in range(count))
+    raise StudyError(f"{where}: expected a list, {{values: [...]}}, {{start, stop, step}}, "
+                     f"{{start, stop, num[, log]}} or {{low, high[, log]}} (sampled); "
+                     f"got keys {sorted(keys)}")
+
+
+def _check_values(src, base: Wing, name, values):
+    """Each value on its own must make a valid wing (cross-field limits such as
+    |S_y| < sqrt(m·I_y) are checked per point and recorded as that point's error)."""
+    for v in values:
+        try:
+            # S_y = 0 lifts the cross-field limit: varying m and S_y together is fine
+            point = {name: v} if name == "S_y" else {name: v, "S_y": 0.0}
+            _apply(base.replace(m=1.0, I_y=1.0) if name == "S_y" else base, point)
+        except ValueError as exc:
+            raise StudyError(f"{src}: vary.{name}: {exc}") from None
+
+
+def _apply(base: Wing, point: dict) -> Wing:
+    changes = {}
+    for name, v in point.items():
+        if name == "aero":
+            continue
+        if name == "fold_angle_deg":
+            if not 0.0 <= v <= 90.0:
+                raise ValueError(f"fold_angle_deg = {v!r} is out of range; allowed range "
+                                 f"[0, 90] deg")
+            changes["psi"] = math.radians(v)
+        else:
+            changes[name] = v
+    return base.replace(**changes) if changes else base
+
+
+def parse_study(record, src: str = "study", text: str = "", base_dir: str = ".") -> Study:
+    """A :class:`Study` from the mapping of a study file (schema: docs/cli.md)."""
+    if not isinstance(record, dict):
+        raise StudyError(f"{src}: expected a mapping at the top level")
+    unknown = set(record) - {"base", "vary", "sample", "compute", "chunk_size", "description"}
+    if unknown:
+        raise StudyError(f"{src}: unknown key(s) {', '.join(sorted(map(str, unknown)))}; "
+                         "allowed: base, vary, sample, compute, chunk_size, description")
+    base_spec = record.get("base") or {"preset": "duke"}
+    if not isinstance(base_spec, dict) or not (set(base_spec) <= {"preset", "wing", "set"}) \
+            or ("preset" in base_spec) == ("wing" in base_spec):
+        raise StudyError(f"{src}: base: give exactly one of preset: NAME or wing: FILE, "
+                         "and optionally set: {FIELD: VALUE}")
+    try:
+        if "preset" in base_spec:
+            wing, source = presets.by_name(base_spec["preset"]), f"preset:{base_spec['preset']}"
+        else:
+            path = os.path.join(base_dir, str(base_spec["wing"]))
+            wing, source = load_wing(path), f"file:{base_spec['wing']}"
+        if base_spec.get("set"):
+            if not isinstance(base_spec["set"], dict):
+                raise StudyError(f"{src}: base.set: expected a mapping FIELD: VALUE")
+            rec = wing_to_record(wing)
+            if {"psi", "fold_angle_deg"} & set(base_spec["set"]):
+                rec.pop("fold_angle_deg", None)
+            rec.update(base_spec["set"])
+            wing = wing_from_record(rec, f"{src}: base.set")
+    except (WingFileError, ValueError) as exc:
+        raise StudyError(str(exc) if isinstance(exc, StudyError) else f"{src}: base: {exc}") \
+            from None
+
+    vary = record.get("vary") or {}
+    if not isinstance(vary, dict):
+        raise StudyError(f"{src}: vary: expected a mapping PARAMETER: VALUES")
+    allowed = list(COLUMN) + ["aero"]
+    grid, sample = {}, {}
+    for name, spec in vary.items():
+        if name == "psi":
+            raise StudyError(f"{src}: vary.psi: give the fold angle as fold_angle_deg (degrees)")
+        if name not in allowed:
+            raise StudyError(f"{src}: vary.{name}: unknown parameter; allowed: "
+                             f"{', '.join(allowed)}")
+        vals = _values(src, name, spec)
+        if vals is None:
+            sample[name] = (float(spec["low"]), float(spec["high"]), bool(spec.get("log", False)))
+            _check_values(src, wing, name, (spec["low"], spec["high"]))
+        else:
+            grid[name] = vals
+            if name != "aero":
+                _check_values(src, wing, name, vals)
+    if "aero" not in grid:
+        grid = {"aero": ("unsteady",), **grid}
+
+    sampler = None
+    smp = record.get("sample")
+    if sample or smp is not None:
+        if not sample:
+            raise StudyError(f"{src}: sample: no parameter is given as {{low, high}} to sample")
+        if not isinstance(smp, dict) or set(smp) - {"method", "n", "seed"} or "n" not in smp:
+            raise StudyError(f"{src}: sample: expected {{method: sobol|lhs, n: N, seed: S}} "
+                             f"for the sampled parameter(s) {', '.join(sample)}")
+        method, n, seed = smp.get("method", "sobol"), smp["n"], smp.get("seed", 0)
+        if method not in _SAMPLERS:
+            raise StudyError(f"{src}: sample.method = {method!r}; allowed: sobol, lhs")
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= _MAX_POINTS:
+            raise StudyError(f"{src}: sample.n = {n!r}; expected an integer in [1, {_MAX_POINTS}]")
+        if method == "sobol" and n & (n - 1):
+            raise StudyError(f"{src}: sample.n = {n} is not a power of 2, which a Sobol "
+                             f"sample needs to stay balanced; use e.g. {1 << n.bit_length()} "
+                             "or method: lhs")
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise StudyError(f"{src}: sample.seed = {seed!r}; expected an integer")
+        sampler = (method, n, seed)
+
+    comp = dict(_COMPUTE_DEFAULTS)
+    given = record.get("compute") or {}
+    if not isinstance(given, dict) or set(given) - set(comp):
+        raise StudyError(f"{src}: compute: allowed keys {', '.join(comp)}")
+    comp.update(given)
+    comp["u_max"] = _num(f"{src}: compute", "u_max", comp["u_max"])
+    if not comp["u_max"] > 0:
+        raise StudyError(f"{src}: compute.u_max = {comp['u_max']} m/s; allowed range (0, inf)")
+    if comp["du"] is not None:
+        comp["du"] = _num(f"{src}: compute", "du", comp["du"])
+        if not 0 < comp["du"] <= comp["u_max"]:
+            raise StudyError(f"{src}: compute.du = {comp['du']} m/s; allowed range (0, u_max]")
+    n_modes = comp["n_modes"]
+    if isinstance(n_modes, bool) or not isinstance(n_modes, int) or not 1 <= n_modes <= 60:
+        raise StudyError(f"{src}: compute.n_modes = {n_modes!r}; expected an integer in [1, 60]")
+    comp["time_budget"] = _num(f"{src}: compute", "time_budget", comp["time_budget"],
+                               allow_inf=True)
+    if not comp["time_budget"] > 0:
+        raise StudyError(f"{src}: compute.time_budget = {comp['time_budget']} s; "
+                         "allowed range (0, inf]")
+    sens = comp["sensitivities"]
+    if isinstance(sens, str):
+        sens = [sens]
+    if not isinstance(sens, list) or any(s not in COLUMN for s in sens) or len(set(sens)) < len(sens):
+        raise StudyError(f"{src}: compute.sensitivities = {sens!r}; expected distinct names "
+                         f"from {', '.join(COLUMN)}")
+    comp["sensitivities"] = list(sens)
+
+    chunk = record.get("chunk_size")
+    if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int)
+                              or not 1 <= chunk <= 100_000):
+        raise StudyError(f"{src}: chunk_size = {chunk!r}; expected an integer in [1, 100000]")
+    study = Study(text, wing_to_record(wing), source, grid, sample, sampler, comp, chunk)
+    n = n_points(study)
+    if n > _MAX_POINTS:
+        raise StudyError(f"{src}: {n} points; at most {_MAX_POINTS}")
+    return study
+
+
+def load_study(path: str) -> Study:
+    """Read and check the study file ``path`` (YAML or JSON)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except OSError as exc:
+        raise StudyError(f"{path}: cannot read study file: {exc.strerror}") from None
+    kind = "json" if path.lower().endswith(".json") else "yaml"
+    try:
+        record = _parse(text, kind, path)
+    except WingFileError as exc:
+        raise StudyError(str(exc)) from None
+    return parse_study(record, path, text, os.path.dirname(os.path.abspath(path)))
+
+
+def n_points(study: Study) -> int:
+    n = math.prod(len(v) for v in study.grid.values())
+    return n * (study.sampler[1] if study.sampler else 1)
+
+
+def study_points(study: Study) -> list:
+    """Every point as a dict parameter → value (study units), in a fixed order:
+    the grid's product (first parameter slowest) times the sample (fastest)."""
+    grid = [dict(zip(study.grid, combo)) for combo in itertools.product(*study.grid.values())]
+    if not study.sampler:
+        return grid
+    from scipy.stats import qmc
+    method, n, seed = study.sampler
+    d = len(study.sample)
+    eng = qmc.Sobol(d, scramble=True, seed=seed) if method == "sobol" \
+        else qmc.LatinHypercube(d, seed=seed)
+    u = eng.random(n)
+    cols = {}
+    for j, (name, (lo, hi, log)) in enumerate(study.sample.items()):
+        x = (np.exp(np.log(lo) + u[:, j] * (np.log(hi) - np.log(lo))) if log
+             else lo + u[:, j] * (hi - lo))
+        cols[name] = np.clip(x, lo, hi)
+    smp = [{name: float(cols[name][i]) for name in cols} for i in range(n)]
+    return [{**g, **s} for g in grid for s in smp]
+
+
+# =========================================================================== one point
+_RESULT_COLUMNS = [          # name, pyarrow type name
+    ("status", "string"), ("reason", "string"),
+    ("kind", "string"), ("speed_m_s", "float64"), ("frequency_hz", "float64"),
+    ("flutter_speed_m_s", "float64"), ("flutter_frequency_hz", "float64"),
+    ("flutter_mode", "int64"), ("divergence_speed_m_s", "float64"),
+    ("eta_re_per_s", "float64"), ("eta_im_rad_s", "float64"),
+    ("unstable_from_zero", "string"), ("converged", "bool_"), ("flag", "string"),
+]
+_TAIL_COLUMNS = [("time_s", "float64"), ("worker", "string"), ("run", "int64")]
+
+
+def sensitivity_columns(names) -> list:
+    """(column, parameter, quantity) of the derivative columns for ``names``."""
+    out = []
+    for p in names:
+        per = f"_per_{_PER[p]}" if _PER[p] else ""
+        out += [(f"dUF_d{p}_m_s{per}", p, "dspeed"), (f"dfF_d{p}_hz{per}", p, "dfrequency"),
+                (f"dUD_d{p}_m_s{per}", p, "ddivergence")]
+    return out
+
+
+def columns(study: Study) -> list:
+    """(name, pyarrow type name) of every results column, in order."""
+    cols = [("point", "int64"), ("aero", "string")]
+    cols += [(COLUMN[f], "float64") for f in COLUMN]
+    cols += _RESULT_COLUMNS
+    sens = study.compute["sensitivities"]
+    if sens:
+        cols += [(c, "float64") for c, _, _ in sensitivity_columns(sens)]
+        cols += [("sensitivity_note", "string")]
+    return cols + _TAIL_COLUMNS
+
+
+def evaluate_point(base: Wing, point: dict, compute: dict) -> dict:
+    """The results row of one point (without ``point``, ``worker``, ``run``).
+
+    Never raises for a bad point: a ValueError (an invalid wing combination), a
+    solver error or a timeout (``compute["time_budget"]`` s) is the row's
+    ``status`` ("error", "timeout") with the reason.
+    """
+    t0 = time.perf_counter()
+    row = {"aero": point.get("aero", "unsteady"), "status": "ok", "reason": ""}
+    try:
+        wing = _apply(base, point)
+    except ValueError as exc:
+        wing = None
+        row.update(status="error", reason=str(exc))
+    rec = wing_to_record(wing if wing is not None else base)
+    for f in COLUMN:
+        v = point[f] if f in point else rec[f]
+        row[COLUMN[f]] = math.inf if v == "inf" else float(v)
+    if wing is None:
+        row["time_s"] = time.perf_counter() - t0
+        return row
+    aero = row["aero"]
+    budget_s = compute["time_budget"]
+    try:
+        r = flutter(wing, aero, u_max=compute["u_max"], n_modes=compute["n_modes"],
+                    du=compute["du"], first_only=True, time_budget=budget_s)
+        from .sensitivity import _flutter_point
+        fp = _flutter_point(r)
+        row.update(kind=r.kind, speed_m_s=r.speed, frequency_hz=r.frequency,
+                   flutter_speed_m_s=r.flutter_speed,
+                   flutter_frequency_hz=fp[1] / (2 * math.pi) if fp else math.nan,
+                   flutter_mode=fp[2] if fp else None,
+                   divergence_speed_m_s=r.divergence_speed,
+                   eta_re_per_s=r.eta.real, eta_im_rad_s=r.eta.imag,
+                   unstable_from_zero=" ".join(map(str, r.unstable_from_zero)),
+                   converged=r.converged, flag=r.flag)
+    except SolverTimeout as exc:
+        row.update(status="timeout", reason=str(exc))
+    except Exception as exc:            # noqa: BLE001 — any failure is this point's, not the study's
+        row.update(status="error", reason=f"{type(exc).__name__}: {exc}")
+    sens = compute["sensitivities"]
+    if sens and row["status"] == "ok":
+        row.update(_sensitivities(wing, aero, sens, r, budget_s - (time.perf_counter() - t0)))
+    row["time_s"] = time.perf_counter() - t0
+    return row
+
+
+def _sensitivities(wing, aero, names, result, budget_s) -> dict:
+    from .sensitivity import flutter_sensitivity
+    params = ["psi" if p == "fold_angle_deg" else p for p in names]
+    out = {}
+    try:
+        s = flutter_sensitivity(wing, aero, params, result=result,
+                                time_budget=max(budget_s, 1e-3))
+        note = s.note
+    except Exception as exc:            # noqa: BLE001 — e.g. k = inf: the row keeps its flutter
+        s, note = None, f"{type(exc).__name__}: {exc}"
+    for col, p, what in sensitivity_columns(names):
+        if s is None:
+            out[col] = math.nan
+            continue
+        d = getattr(s, what)["psi" if p == "fold_angle_deg" else p]
+        out[col] = d * math.pi / 180 if p == "fold_angle_deg" else d    # per degree
+    out["sensitivity_note"] = note
+    return out
+
+
+def run_chunk(base_record: dict, compute: dict, items: list) -> dict:
+    """A Dask task: evaluate ``items`` [(point index, point)]; returns
+    {"version", "worker", "rows"}."""
+    import warnings
+    try:
+        from distributed import get_worker
+        worker = get_worker().address
+    except (ImportError, ValueError):
+        worker = "local"
+    base = wing_from_record(base_record, "study base")
+    rows = []
+    with warnings.catch_warnings():
+        # log F = -inf at an exact root is the right answer; numpy's warning is noise
+        warnings.filterwarnings("ignore", category=RuntimeWarning)
+        for i, point in items:
+            rows.append({"point": i, **evaluate_point(base, point, compute), "worker": worker})
+    return {"version": __version__, "worker": worker, "rows": rows}
+
+
+# =========================================================================== the output
+_MANIFEST, _POINTS = "_study.json", "_points.json"
+
+
+def _part(out, c):
+    return os.path.join(out, f"part-{c:06d}.parquet")
+
+
+def done_chunks(out: str) -> set:
+    """Chunks with a finished file in ``out``."""
+    if not os.path.isdir(out):
+        return set()
+    return {int(n[5:11]) for n in os.listdir(out)
+            if n.startswith("part-") and n.endswith(".parquet") and n[5:11].isdigit()}
+
+
+def _schema(study: Study):
+    import pyarrow as pa
+    meta = {"foldwing.schema": SCHEMA, "foldwing.version": __version__,
+            "foldwing.study": study.text or json.dumps(dataclasses.asdict(study), default=str),
+            "foldwing.study_sha256": study.digest, "foldwing.source": study.source}
+    return pa.schema([pa.field(n, getattr(pa, t)()) for n, t in columns(study)], metadata=meta)
+
+
+def _write_chunk(out, c, rows, schema):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    names = schema.names
+    table = pa.Table.from_pylist([{k: r.get(k) for k in names} for r in rows], schema=schema)
+    tmp = os.path.join(out, f".part-{c:06d}.{uuid.uuid4().hex[:8]}.tmp")
+    pq.write_table(table, tmp)
+    os.replace(tmp, _part(out, c))       # atomic: a part file is always complete
+
+
+def _prepare(study: Study, out: str, chunk_size: int) -> tuple:
+    """Create or reopen ``out``; returns (points, chunk size, manifest)."""
+    path = os.path.join(out, _MANIFEST)
+    if os.path.exists(path):
+        with open(path, encoding="utf-8") as f:
+            man = json.load(f)
+        if man.get("study_sha256") != study.digest:
+            raise StudyError(f"-o {out}: holds the results of a different study "
+                             f"({man.get('study', '?')[:60]!r}...); give a new directory")
+        with open(os.path.join(out, _POINTS), encoding="utf-8") as f:
+            points = json.load(f)
+        return points, int(man["chunk_size"]), man
+    if os.path.isdir(out) and os.listdir(out):
+        raise StudyError(f"-o {out}: exists and is not a study's output; give a new directory")
+    os.makedirs(out, exist_ok=True)
+    points = study_points(study)
+    # the points as computed are stored: a resume never re-derives them (a newer
+    # scipy may draw another sample from the same seed)
+    with open(os.path.join(out, _POINTS), "w", encoding="utf-8") as f:
+        json.dump(points, f)              # k = inf is written as Infinity and read back
+    man = {"schema": SCHEMA, "version": __version__, "study_sha256": study.digest,
+           "study": study.text, "n_points": len(points), "chunk_size": chunk_size,
+           "runs": []}
+    _save_manifest(out, man)
+    return points, chunk_size, man
+
+
+def _save_manifest(out, man):
+    tmp = os.path.join(out, f".{_MANIFEST}.tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(man, f, indent=1)
+    os.replace(tmp, os.path.join(out, _MANIFEST))
+
+
+def auto_chunk_size(n: int, threads: int) -> int:
+    """Points per task: about 8 tasks per worker thread (load balance as the
+    work per point varies 10x over a study), at most 64 points (a task of
+    ~0.1–1 s per point stays well under a minute, which bounds the work lost to
+    an interruption), at least 1.  benchmarks/bench_study.py measures the
+    overhead per task (~ms against ~0.1 s per point) that this keeps small."""
+    return max(1, min(_MAX_CHUNK, math.ceil(n / (8 * max(threads, 1)))))
+
+
+@dataclass
+class RunSummary:
+    """What :func:`run_study` did: counts of points and the seconds it took."""
+    out: str
+    n_points: int
+    n_chunks: int
+    chunk_size: int
+    done_before: int           # points already in the directory
+    computed: int              # points computed by this run
+    failed: int                # of those, status != "ok"
+    seconds: float
+    scheduler: str
+    run: int
+    workers: list = field(default_factory=list)
+
+
+def _open_client(scheduler, n_workers):
+    from distributed import Client, LocalCluster
+    if scheduler:
+        client = Client(scheduler, timeout="30s")
+        client.wait_for_workers(1, timeout=60)
+        return client, None
+    cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1,
+                           processes=True, dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def run_study(study: Study, out: str, scheduler: str | None = None,
+              n_workers: int | None = None, progress=None) -> RunSummary:
+    """Evaluate every point of ``study`` not yet in ``out``; returns a :class:`RunSummary`.
+
+    Parameters
+    ----------
+    study : Study
+    out : str
+        Results directory: created, or resumed if it holds this study.
+    scheduler : str, optional
+        ``tcp://HOST:PORT`` of a running Dask scheduler; default
+        ``$DASK_SCHEDULER_ADDRESS`` (dask's ``scheduler-address``), else an
+        embedded ``LocalCluster`` of ``n_workers`` processes (default: one per
+        core), one thread each, closed at the end.
+    progress : callable, optional
+        ``progress(done, total)`` (points) at the start and after each chunk is written.
+    """
+    import dask
+    from distributed import as_completed
+    from distributed import KilledWorker
+
+    scheduler = scheduler or dask.config.get("scheduler-address", None)
+    t0 = time.perf_counter()
+    client, cluster = _open_client(scheduler, n_workers)
+    try:
+        threads = sum(client.nthreads().values())
+        chunk = study.chunk_size or auto_chunk_size(n_points(study), threads)
+        points, chunk, man = _prepare(study, out, chunk)
+        n = len(points)
+        n_chunks = math.ceil(n / chunk)
+        before = done_chunks(out)
+        todo = [c for c in range(n_chunks) if c not in before]
+        done_before = sum(min(chunk, n - c * chunk) for c in before)
+        run = len(man["runs"])
+        schema = _schema(study)
+        compute = study.compute
+
+        if progress is not None:
+            progress(done_before, n)
+
+        def items(c):
+            return [(i, points[i]) for i in range(c * chunk, min(n, (c + 1) * chunk))]
+
+        def submit(its):
+            return client.submit(run_chunk, study.base, compute, its, pure=False)
+        window = max(4 * threads, 16)                  # tasks in flight: bounded memory
+        pending = iter(todo)
+        futures = {}
+        ac = as_completed()
+        for c in itertools.islice(pending, window):
+            fut = submit(items(c))
+            futures[fut.key] = (c, None)
+            ac.add(fut)
+        partial = {}                                  # chunk → rows of its split points
+        computed = failed = 0
+        workers = set()
+        for fut in ac:
+            c, single = futures.pop(fut.key)
+            try:
+                res = fut.result()
+            except KilledWorker as exc:
+                if single is None and chunk > 1:        # find the point that kills workers
+                    partial[c] = []
+                    for it in items(c):
+                        f2 = submit([it])
+                        futures[f2.key] = (c, it)
+                        ac.add(f2)
+                    continue
+                res = {"version": __version__, "worker": "", "rows": [_failed(
+                    study, *(single or items(c)[0]), f"worker died on this point: {exc}")]}
+            except Exception as exc:                    # noqa: BLE001 — recorded, not fatal
+                its = [single] if single else items(c)
+                res = {"version": __version__, "worker": "",
+                       "rows": [_failed(study, i, p, f"{type(exc).__name__}: {exc}")
+                                for i, p in its]}
+            if res["version"] != __version__:
+                raise StudyError(f"worker {res['worker']} runs foldwing {res['version']}, "
+                                 f"this client {__version__}; install one version everywhere")
+            rows = res["rows"]
+            if single is not None:
+                partial[c].extend(rows)
+                if len(partial[c]) < len(items(c)):
+                    continue
+                rows = sorted(partial.pop(c), key=lambda r: r["point"])
+            for r in rows:
+                r["run"] = run
+            _write_chunk(out, c, rows, schema)
+            workers.update(r.get("worker", "") for r in rows)
+            computed += len(rows)
+            failed += sum(r["status"] != "ok" for r in rows)
+            if progress is not None:
+                progress(done_before + computed, n)
+            nxt = next(pending, None)
+            if nxt is not None:
+                f2 = submit(items(nxt))
+                futures[f2.key] = (nxt, None)
+                ac.add(f2)
+        where = scheduler or f"LocalCluster({len(client.nthreads())} workers)"
+        man["runs"].append({"run": run, "computed": computed, "failed": failed,
+                            "scheduler": where, "version": __version__,
+                            "seconds": round(time.perf_counter() - t0, 3)})
+        _save_manifest(out, man)
+        return RunSummary(out, n, n_chunks, chunk, done_before, computed, failed,
+                          time.perf_counter() - t0, where, run,
+                          sorted(w for w in workers if w))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _failed(study, i, point, reason) -> dict:
+    """The row of a point whose task failed as a whole."""
+    row = {"point": i, "aero": point.get("aero", "unsteady"), "status": "error",
+           "reason": reason, "worker": ""}
+    rec = study.base
+    for f in COLUMN:
+        v = point.get(f, rec[f])
+        row[COLUMN[f]] = math.inf if v == "inf" else float(v)
+    return row
+
+
+def load_results(out: str):
+    """The results in ``out`` as a pandas DataFrame sorted by point (files whose
+    names start with "_" or "." — the manifest, a file being written — are not data)."""
+    import pandas as pd
+    import pyarrow.dataset as ds
+    if not done_chunks(out):
+        raise StudyError(f"{out}: no results (no part-*.parquet files)")
+    df = ds.dataset(out, format="parquet").to_table().to_pandas()
+    return df.sort_values("point", kind="stable").reset_index(drop=True)
+
+
+def study_metadata(out: str) -> dict:
+    """The foldwing.* metadata of the results in ``out`` (from one part file)."""
+    import pyarrow.parquet as pq
+    c = min(done_chunks(out))
+    meta = pq.read_schema(_part(out, c)).metadata or {}
+    return {k.decode(): v.decode() for k, v in meta.items() if k.startswith(b"foldwing.")}
