@@ -620,7 +620,11 @@ def run_study(study: Study, out: str, scheduler: str | None = None,
         before = done_chunks(out)
         todo = [c for c in range(n_chunks) if c not in before]
         done_before = sum(min(chunk, n - c * chunk) for c in before)
-        run = len(man["runs"])
+        run = len(man["runs"])            # recorded now: an interrupted run keeps its number
+        where = scheduler or f"LocalCluster({len(client.nthreads())} workers)"
+        man["runs"].append({"run": run, "scheduler": where, "version": __version__,
+                            "finished": False})
+        _save_manifest(out, man)
         schema = _schema(study)
         compute = study.compute
 
@@ -684,10 +688,8 @@ def run_study(study: Study, out: str, scheduler: str | None = None,
                 f2 = submit(items(nxt))
                 futures[f2.key] = (nxt, None)
                 ac.add(f2)
-        where = scheduler or f"LocalCluster({len(client.nthreads())} workers)"
-        man["runs"].append({"run": run, "computed": computed, "failed": failed,
-                            "scheduler": where, "version": __version__,
-                            "seconds": round(time.perf_counter() - t0, 3)})
+        man["runs"][run].update(finished=True, computed=computed, failed=failed,
+                                seconds=round(time.perf_counter() - t0, 3))
         _save_manifest(out, man)
         return RunSummary(out, n, n_chunks, chunk, done_before, computed, failed,
                           time.perf_counter() - t0, where, run,

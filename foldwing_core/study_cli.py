@@ -199,7 +199,8 @@ def _plot(args) -> int:
         raise StudyError(f"the points also vary in {', '.join(varied)}; fix them with "
                          f"--where NAME=VALUE")
     meta = study_metadata(args.out)
-    title = f"{z} ({aero}); {len(df)} points; foldwing {meta.get('foldwing.version', '?')}"
+    title = (f"{meta.get('foldwing.source', '')}, {aero}: {args.z}, {len(df)} points "
+             f"(foldwing {meta.get('foldwing.version', '?')})")
     fig = study_map_figure(df, x, y, args.z, title)
     try:
         fig.savefig(args.output, dpi=100)
