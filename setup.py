@@ -31,10 +31,12 @@ setup(
     # come from ROS 2 (package.xml) or, in a venv, from the ros-jazzy-* wheels (scripts/test).
     install_requires=["numpy>=1.24", "scipy>=1.10", "pyyaml>=5.1",
                       "mcap>=1.1,<2", "mcap-ros2-support>=0.5,<1"],
+    # study: `foldwing study` / foldwing_core.study (Dask distributed, Parquet results)
     extras_require={
         "test": ["pytest>=7", "hypothesis>=6", "matplotlib>=3.6", "pyyaml>=5.1",
-                 "rosbags>=0.9"],
+                 "rosbags>=0.9", "dask[distributed]>=2024.1", "pyarrow>=14", "pandas>=2"],
         "plot": ["matplotlib>=3.6"],
+        "study": ["dask[distributed]>=2024.1", "pyarrow>=14", "pandas>=2", "matplotlib>=3.6"],
     },
     zip_safe=True,
     maintainer="foldwing developers",

@@ -292,7 +292,7 @@ def flutter_sensitivity(wing: Wing, aero: str, params, *, u_max: float = 100.0,
     point = _flutter_point(res)
     if point is None:
         why = ("modes unstable from U = 0+ only" if res.unstable_from_zero
-               else f"no flutter below u_max")
+               else "no flutter below u_max")
         return none(f"no flutter point: {why}")
     U, omega, mode = point
     coalescence = aero == "steady"

@@ -41,6 +41,7 @@ from .aero import MODELS
 from .budget import SolverTimeout
 from .flutter import flutter
 from .params import Wing
+from .sensitivity import _flutter_point, flutter_sensitivity
 from .wingfile import WingFileError, _parse, load_wing, wing_from_record, wing_to_record
 
 __all__ = ["Study", "StudyError", "load_study", "parse_study", "study_points", "run_study",
@@ -423,7 +424,6 @@ def evaluate_point(base: Wing, point: dict, compute: dict) -> dict:
     try:
         r = flutter(wing, aero, u_max=compute["u_max"], n_modes=compute["n_modes"],
                     du=compute["du"], first_only=True, time_budget=budget_s)
-        from .sensitivity import _flutter_point
         fp = _flutter_point(r)
         row.update(kind=r.kind, speed_m_s=r.speed, frequency_hz=r.frequency,
                    flutter_speed_m_s=r.flutter_speed,
@@ -445,7 +445,6 @@ def evaluate_point(base: Wing, point: dict, compute: dict) -> dict:
 
 
 def _sensitivities(wing, aero, names, result, budget_s) -> dict:
-    from .sensitivity import flutter_sensitivity
     params = ["psi" if p == "fold_angle_deg" else p for p in names]
     out = {}
     try:
@@ -517,8 +516,9 @@ def _write_chunk(out, c, rows, schema):
     os.replace(tmp, _part(out, c))       # atomic: a part file is always complete
 
 
-def _prepare(study: Study, out: str, chunk_size: int) -> tuple:
-    """Create or reopen ``out``; returns (points, chunk size, manifest)."""
+def _manifest(study: Study, out: str):
+    """The manifest of ``out`` if it holds this study, None if ``out`` is new or empty;
+    StudyError for anything else."""
     path = os.path.join(out, _MANIFEST)
     if os.path.exists(path):
         with open(path, encoding="utf-8") as f:
@@ -526,11 +526,19 @@ def _prepare(study: Study, out: str, chunk_size: int) -> tuple:
         if man.get("study_sha256") != study.digest:
             raise StudyError(f"-o {out}: holds the results of a different study "
                              f"({man.get('study', '?')[:60]!r}...); give a new directory")
+        return man
+    if os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
+        raise StudyError(f"-o {out}: exists and is not a study's output; give a new directory")
+    return None
+
+
+def _prepare(study: Study, out: str, chunk_size: int) -> tuple:
+    """Create or reopen ``out``; returns (points, chunk size, manifest)."""
+    man = _manifest(study, out)
+    if man is not None:
         with open(os.path.join(out, _POINTS), encoding="utf-8") as f:
             points = json.load(f)
         return points, int(man["chunk_size"]), man
-    if os.path.isdir(out) and os.listdir(out):
-        raise StudyError(f"-o {out}: exists and is not a study's output; give a new directory")
     os.makedirs(out, exist_ok=True)
     points = study_points(study)
     # the points as computed are stored: a resume never re-derives them (a newer
@@ -610,6 +618,7 @@ def run_study(study: Study, out: str, scheduler: str | None = None,
 
     scheduler = scheduler or dask.config.get("scheduler-address", None)
     t0 = time.perf_counter()
+    _manifest(study, out)                 # a wrong directory fails before any cluster starts
     client, cluster = _open_client(scheduler, n_workers)
     try:
         threads = sum(client.nthreads().values())
@@ -714,7 +723,6 @@ def _failed(study, i, point, reason) -> dict:
 def load_results(out: str):
     """The results in ``out`` as a pandas DataFrame sorted by point (files whose
     names start with "_" or "." — the manifest, a file being written — are not data)."""
-    import pandas as pd
     import pyarrow.dataset as ds
     if not done_chunks(out):
         raise StudyError(f"{out}: no results (no part-*.parquet files)")

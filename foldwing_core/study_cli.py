@@ -223,6 +223,10 @@ def main(argv) -> int:
         except OSError as exc:
             print(f"foldwing: error: {exc}", file=sys.stderr)
             return 2
+        except ImportError as exc:
+            print(f"foldwing: error: foldwing study needs dask[distributed], pyarrow and "
+                  f"pandas (pip install 'foldwing_ros[study]'): {exc}", file=sys.stderr)
+            return 2
         except KeyboardInterrupt:
             out = getattr(args, "out", "")
             print(f"foldwing: interrupted; the finished chunks are in {out}; "
