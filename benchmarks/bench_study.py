@@ -59,9 +59,10 @@ def loop_child(n):
 
 
 def dask_run(n, workers, chunk=None):
-    """(seconds, start-up seconds, chunk size, tasks) of run_study on a LocalCluster."""
+    """run_study on a LocalCluster of ``workers`` processes: (wall seconds, start-up
+    seconds, chunk size, tasks, Σ seconds the points took inside the workers)."""
     from distributed import Client, LocalCluster
-    from foldwing_core.study import run_study
+    from foldwing_core.study import load_results, run_study
     t = time.perf_counter()
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=None)
@@ -73,7 +74,8 @@ def dask_run(n, workers, chunk=None):
             s = run_study(study(n, chunk), os.path.join(out, "o"),
                           scheduler=cluster.scheduler_address)
             assert s.computed == n and s.failed == 0, s
-            return s.seconds, startup, s.chunk_size, s.n_chunks
+            inside = float(load_results(os.path.join(out, "o")).time_s.sum())
+            return s.seconds, startup, s.chunk_size, s.n_chunks, inside
     finally:
         client.close()
         cluster.close()
@@ -116,26 +118,28 @@ def main():
         return
     n = args.points
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    print(f"# bench_study: {n} points (duke, unsteady, n_modes 2, u_max 30 m/s, du 1 m/s); "
-          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
+    say = lambda *a: print(*a, flush=True)                          # noqa: E731
+    say(f"# bench_study: {n} points (duke, unsteady, n_modes 2, u_max 30 m/s, du 1 m/s); "
+        f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
+    t1, su1, ch1, nt1, in1 = dask_run(n, 1)
+    say(f"Dask, 1 worker:  {t1:7.1f} s  {n / t1:6.2f} points/s  chunks {ch1} x {nt1}  "
+        f"(start-up {su1:.1f} s); points took {in1:.1f} s inside the worker: overhead "
+        f"{1e3 * (t1 - in1) / n:.2f} ms a point")
+    t2, su2, ch2, nt2, in2 = dask_run(n, 2)
+    say(f"Dask, 2 workers: {t2:7.1f} s  {n / t2:6.2f} points/s  chunks {ch2} x {nt2}  "
+        f"(start-up {su2:.1f} s); speed-up over 1 worker {t1 / t2:.2f}; load average "
+        f"{os.getloadavg()[0]:.2f}")
+    rtt, write = task_overhead()
+    say(f"# one empty task through the scheduler and back: {rtt:.2f} ms; writing one "
+        f"16-row chunk file: {write:.2f} ms")
     t_loop = float(subprocess.run([sys.executable, __file__, "--points", str(n),
                                    "--loop-child"], env=env, check=True, capture_output=True,
                                   text=True).stdout.split()[-1])
-    t1, su1, ch1, nt1 = dask_run(n, 1)
-    t2, su2, ch2, nt2 = dask_run(n, 2)
-    rtt, write = task_overhead()
-    rows = [("flutter() loop, 1 process", t_loop, n / t_loop, "-", "-"),
-            ("Dask, 1 worker", t1, n / t1, f"{ch1} x {nt1}", f"{su1:.1f}"),
-            ("Dask, 2 workers", t2, n / t2, f"{ch2} x {nt2}", f"{su2:.1f}")]
-    print(f"{'run':28s} {'seconds':>8s} {'points/s':>9s} {'chunk x tasks':>14s} "
-          f"{'start-up s':>10s}")
-    for name, t, rate, ch, su in rows:
-        print(f"{name:28s} {t:8.1f} {rate:9.2f} {ch:>14s} {su:>10s}")
-    print(f"# per point: flutter() {1e3 * t_loop / n:.1f} ms; Dask overhead (1 worker - loop) "
-          f"{1e3 * (t1 - t_loop) / n:+.2f} ms ({100 * (t1 - t_loop) / t_loop:+.1f} %); "
-          f"speed-up 2 workers / 1 worker {t1 / t2:.2f}")
-    print(f"# one empty task through the scheduler: {rtt:.2f} ms; writing one 16-row chunk "
-          f"file: {write:.2f} ms; load average at end {os.getloadavg()[0]:.2f}")
+    say(f"flutter() loop:  {t_loop:7.1f} s  {n / t_loop:6.2f} points/s "
+        f"({1e3 * t_loop / n:.1f} ms a point)")
+    say(f"# Dask overhead against the loop (1 worker - loop): {1e3 * (t1 - t_loop) / n:+.2f} ms "
+        f"a point ({100 * (t1 - t_loop) / t_loop:+.1f} %); load average at end "
+        f"{os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":
