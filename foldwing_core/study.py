@@ -582,6 +582,7 @@ class RunSummary:
     scheduler: str
     run: int
     workers: list = field(default_factory=list)
+    split: int = 0             # chunks that killed workers, rerun one point per task
 
 
 def _open_client(scheduler, n_workers):
@@ -654,7 +655,7 @@ def run_study(study: Study, out: str, scheduler: str | None = None,
             futures[fut.key] = (c, None)
             ac.add(fut)
         partial = {}                                  # chunk → rows of its split points
-        computed = failed = 0
+        computed = failed = split = 0
         workers = set()
         for fut in ac:
             c, single = futures.pop(fut.key)
@@ -663,6 +664,7 @@ def run_study(study: Study, out: str, scheduler: str | None = None,
             except KilledWorker as exc:
                 if single is None and chunk > 1:        # find the point that kills workers
                     partial[c] = []
+                    split += 1
                     for it in items(c):
                         f2 = submit([it])
                         futures[f2.key] = (c, it)
@@ -702,7 +704,7 @@ def run_study(study: Study, out: str, scheduler: str | None = None,
         _save_manifest(out, man)
         return RunSummary(out, n, n_chunks, chunk, done_before, computed, failed,
                           time.perf_counter() - t0, where, run,
-                          sorted(w for w in workers if w))
+                          sorted(w for w in workers if w), split)
     finally:
         client.close()
         if cluster is not None:

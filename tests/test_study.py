@@ -197,11 +197,14 @@ def _free_port():
 
 
 @pytest.fixture
-def cluster(tmp_path):
+def cluster(tmp_path, request):
     """`dask scheduler` and two `dask worker` processes (no nanny, one thread each) on
-    private localhost ports; yields (address, {worker address: Popen})."""
+    private localhost ports; yields (address, {worker address: Popen}, allowed-failures).  The parameter,
+    if any, is the scheduler's allowed-failures (Dask's default 3)."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     env.pop("DASK_SCHEDULER_ADDRESS", None)
+    allowed = getattr(request, "param", 3)
+    env["DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES"] = str(allowed)
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
     log = open(tmp_path / "cluster.log", "w")
@@ -220,7 +223,7 @@ def cluster(tmp_path):
         from distributed import Client
         with Client(addr, timeout="30s") as c:
             c.wait_for_workers(2, timeout=60)
-        yield addr, workers
+        yield addr, workers, allowed
     finally:
         for p in procs:
             if p.poll() is None:
@@ -234,10 +237,14 @@ def cluster(tmp_path):
         log.close()
 
 
+@pytest.mark.parametrize("cluster", [3, 0], indirect=True, ids=["retried", "split"])
 def test_a_worker_killed_mid_study(cluster, tmp_path):
-    """kill -9 one of the two workers once two chunks are written: Dask reruns its
-    tasks on the other, and every point is present exactly once, all computed."""
-    addr, workers = cluster
+    """kill -9 one of the two workers once two chunks are written: every point is
+    present exactly once, all computed.  With Dask's allowed-failures = 3 the scheduler
+    reruns the dead worker's tasks on the other; with 0 the chunk it was running fails
+    with KilledWorker at once, and the study reruns it one point per task (the path
+    that isolates a point that kills workers)."""
+    addr, workers, allowed = cluster
     (a, pa), (b, _) = workers.items()
     s = _study({"fold_angle_deg": {"start": 0, "stop": 72, "step": 8}, "k": [0.4, 2.0]},
                chunk_size=2)
@@ -251,6 +258,7 @@ def test_a_worker_killed_mid_study(cluster, tmp_path):
     out = str(tmp_path / "out")
     summary = run_study(s, out, scheduler=addr, progress=progress)
     assert killed and summary.computed == summary.n_points == 20
+    assert (summary.split >= 1) == (allowed == 0)
     df = load_results(out)
     assert list(df.point) == list(range(20))                  # each point exactly once
     assert (df.status == "ok").all() and df.converged.all()
@@ -273,7 +281,7 @@ def test_interrupt_and_resume(cluster, tmp_path):
     chunks are written (exit 130, the chunks kept), then run the same study again with
     the scheduler from $DASK_SCHEDULER_ADDRESS: it computes exactly the missing points
     (none twice), leaves the finished files untouched, and every point is present once."""
-    addr, _ = cluster
+    addr, _, _ = cluster
     f = tmp_path / "s.yaml"
     f.write_text("vary:\n  fold_angle_deg: {start: 0, stop: 90, step: 3}\n"
                  "compute: {u_max: 30, n_modes: 2, du: 1.0}\nchunk_size: 1\n")
