@@ -71,21 +71,22 @@ def test_exact_scaling_laws(aero):
     * stiffnesses times λ²: time runs λ times faster, η and U scale by λ, so
       Σ p·∂U_F/∂p = U_F/2 and Σ p·∂ω_F/∂p = ω_F/2 over p ∈ {EI, GJ, k}.
 
-    The sums cancel terms of size |p·∂U/∂p| ~ 1–100 m/s to the accuracy of the
-    derivatives (~1e-9 relative, module docstring): held to 1e-6 of U_F."""
+    The sums cancel terms of size |p·∂U/∂p| ~ 1–20 m/s to the accuracy of the
+    derivatives (~1e-9 relative, module docstring; measured 1e-12 for the unsteady and
+    steady models, 7e-10 for the quasi-steady): held to 1e-8 of U_F."""
     wing = presets.duke(0.5)
     mass = ("m", "S_y", "I_y", "EI", "GJ", "k", "rho_inf")
     s = flutter_sensitivity(wing, aero, mass, u_max=U_MAX, n_modes=N)
     terms_u = [getattr(wing, p) * s.dspeed[p] for p in mass]
     terms_f = [getattr(wing, p) * s.dfrequency[p] for p in mass]
     assert max(map(abs, terms_u)) > 1.0
-    assert abs(sum(terms_u)) < 1e-6 * s.speed
-    assert abs(sum(terms_f)) < 1e-6 * s.frequency
+    assert abs(sum(terms_u)) < 1e-8 * s.speed
+    assert abs(sum(terms_f)) < 1e-8 * s.frequency
     stiff = ("EI", "GJ", "k")
     assert sum(getattr(wing, p) * s.dspeed[p] for p in stiff) == pytest.approx(
-        s.speed / 2, rel=1e-6)
+        s.speed / 2, rel=1e-8)
     assert sum(getattr(wing, p) * s.dfrequency[p] for p in stiff) == pytest.approx(
-        s.frequency / 2, rel=1e-6)
+        s.frequency / 2, rel=1e-8)
 
 
 def test_steady_coalescence_in_air_density_closed_form():
