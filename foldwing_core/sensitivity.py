@@ -280,6 +280,8 @@ def flutter_sensitivity(wing: Wing, aero: str, params, *, u_max: float = 100.0,
     """
     check_model(aero)
     params = _check_params(wing, params)
+    if result is not None and result.aero and result.aero != aero:
+        raise ValueError(f"result is of aero = {result.aero!r}, not {aero!r}")
     res = result if result is not None else flutter(wing, aero, u_max=u_max, n_modes=n_modes,
                                                     first_only=True)
     nan = {p: float("nan") for p in params}
