@@ -283,7 +283,8 @@ def test_interrupt_and_resume(cluster, tmp_path):
     (none twice), leaves the finished files untouched, and every point is present once."""
     addr, _, _ = cluster
     f = tmp_path / "s.yaml"
-    f.write_text("vary:\n  fold_angle_deg: {start: 0, stop: 90, step: 3}\n"
+    # 91 points of one each: the interrupt lands mid-study even on a loaded machine
+    f.write_text("vary:\n  fold_angle_deg: {start: 0, stop: 90, step: 1}\n"
                  "compute: {u_max: 30, n_modes: 2, du: 1.0}\nchunk_size: 1\n")
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "foldwing_core", "study", "run", str(f), "-o", str(out)]
@@ -296,18 +297,18 @@ def test_interrupt_and_resume(cluster, tmp_path):
         time.sleep(0.02)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err
+    assert p.returncode == 130, (p.returncode, err[-500:])
     assert "interrupted" in err and "resume" in err
     first = {q.name: _digest(q) for q in out.glob("part-*.parquet")}
-    assert 3 <= len(first) < 31
+    assert 3 <= len(first) < 91
     env["DASK_SCHEDULER_ADDRESS"] = addr
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert f"{len(first)} were done before, {31 - len(first)} computed now" in done.stdout
+    assert f"{len(first)} were done before, {91 - len(first)} computed now" in done.stdout
     assert f"on {addr}" in done.stdout
     for name, h in first.items():
         assert _digest(out / name) == h                        # untouched
     df = load_results(str(out))
-    assert list(df.point) == list(range(31))
-    assert (df.run == 0).sum() == len(first) and (df.run == 1).sum() == 31 - len(first)
+    assert list(df.point) == list(range(91))
+    assert (df.run == 0).sum() == len(first) and (df.run == 1).sum() == 91 - len(first)
     assert (df.status == "ok").all()
