@@ -16,6 +16,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-threadpoolctl</exec_depend>
   <!-- session recording, recover and replay also need the PyPI packages mcap and
        mcap-ros2-support (no rosdep keys): pip install mcap mcap-ros2-support -->
 

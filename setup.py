@@ -27,9 +27,10 @@ setup(
     ],
     python_requires=">=3.10",
     # mcap + mcap-ros2-support: session recording, `foldwing mcap recover`, `foldwing replay`
-    # (pure Python; replay and recover need no ROS).  rclpy and the message packages
+    # (pure Python; replay and recover need no ROS).  threadpoolctl: one BLAS thread
+    # inside the solver's calls (foldwing_core/threads.py).  rclpy and the message packages
     # come from ROS 2 (package.xml) or, in a venv, from the ros-jazzy-* wheels (scripts/test).
-    install_requires=["numpy>=1.24", "scipy>=1.10", "pyyaml>=5.1",
+    install_requires=["numpy>=1.24", "scipy>=1.10", "pyyaml>=5.1", "threadpoolctl>=3.1",
                       "mcap>=1.1,<2", "mcap-ros2-support>=0.5,<1"],
     extras_require={
         "test": ["pytest>=7", "hypothesis>=6", "matplotlib>=3.6", "pyyaml>=5.1",

@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import kve
 
+from .params import short
+
 __all__ = ["MODELS", "check_model", "theodorsen", "load_coefficients", "load_polynomials"]
 
 MODELS = ("steady", "quasi_steady", "unsteady")
@@ -20,8 +22,8 @@ MODELS = ("steady", "quasi_steady", "unsteady")
 
 def check_model(aero: str) -> str:
     """Return ``aero`` if it names a model, else raise ValueError listing them."""
-    if aero not in MODELS:
-        raise ValueError(f"aero = {aero!r} is unknown; allowed: {', '.join(MODELS)}")
+    if not isinstance(aero, str) or aero not in MODELS:
+        raise ValueError(f"aero = {short(aero)} is unknown; allowed: {', '.join(MODELS)}")
     return aero
 
 

@@ -17,6 +17,8 @@ import math
 import time
 from contextlib import contextmanager
 
+from .params import real
+
 __all__ = ["DEFAULT", "SolverTimeout", "budget", "check", "budgeted"]
 
 #: Default budget per public call, s: ~100x the slowest validated case
@@ -35,17 +37,11 @@ class SolverTimeout(SolverError):
 _DEADLINE = contextvars.ContextVar("foldwing_deadline", default=None)
 
 
-def _check_budget(seconds) -> float:
+def check_budget(seconds) -> float:
+    """``time_budget`` checked: None (DEFAULT) or a number in (0, inf] s."""
     if seconds is None:
         return DEFAULT
-    try:
-        s = float(seconds)
-    except (TypeError, ValueError):
-        raise ValueError(f"time_budget = {seconds!r} is not a number; "
-                         "allowed range (0, inf] s") from None
-    if not s > 0:                        # also rejects nan
-        raise ValueError(f"time_budget = {seconds!r} is out of range; allowed range (0, inf] s")
-    return s
+    return real("time_budget", seconds, 0.0, math.inf, low_in=False, unit="s")
 
 
 @contextmanager
@@ -56,7 +52,7 @@ def budget(seconds, what: str):
     if seconds is None and cur is not None:
         yield
         return
-    s = _check_budget(seconds)
+    s = check_budget(seconds)
     end = time.monotonic() + s if math.isfinite(s) else math.inf
     if cur is not None and cur[0] <= end:
         yield

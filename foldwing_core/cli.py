@@ -27,6 +27,7 @@ import numpy as np
 from . import (MODELS, FlutterBoundary, SolverError, __version__, eigenvalues, flutter_boundary,
                loci, mode_shape, natural_frequencies, presets)
 from .flutter import NEUTRAL
+from .params import MAX_POINTS, MAX_SPEED
 from .solve import residual
 from .wingfile import FIELDS, load_wing, save_wing, wing_from_record, wing_to_record
 
@@ -37,7 +38,7 @@ __all__ = ["main", "build_parser", "Report", "CLIError", "loci_figure", "envelop
 SCHEMA = "foldwing-cli/1"
 MODEL_TITLES = {"steady": "steady", "quasi_steady": "quasi-steady",
                 "unsteady": "unsteady (Theodorsen)"}
-_MAX_GRID = 100_000
+_MAX_GRID = MAX_POINTS
 
 
 class CLIError(ValueError):
@@ -374,11 +375,16 @@ def _add_eig(sub, common):
 
 
 # =========================================================================== loci
+def _check_u_max(args):
+    if not 0 < args.u_max <= MAX_SPEED:                    # also nan
+        raise CLIError(f"--u-max = {args.u_max:g} m/s is out of range; "
+                       f"allowed range (0, {MAX_SPEED:g}] m/s")
+
+
 def _loci_speeds(args) -> np.ndarray:
     if args.speeds is not None:
         return parse_grid(args.speeds, "--speeds", "m/s", "0:60:0.5 or 0,10,20")
-    if not (math.isfinite(args.u_max) and args.u_max > 0):
-        raise CLIError(f"--u-max = {args.u_max:g} m/s is out of range; allowed range (0, inf)")
+    _check_u_max(args)
     return np.linspace(0.0, args.u_max, 121)
 
 
@@ -492,8 +498,7 @@ def run_flutter(args) -> Report:
     """Flutter/divergence speed per fold angle and model (Fig. 7 with --plot)."""
     wing, source = base_wing(args)
     degs = fold_angles(args, wing)
-    if not (math.isfinite(args.u_max) and args.u_max > 0):
-        raise CLIError(f"--u-max = {args.u_max:g} m/s is out of range; allowed range (0, inf)")
+    _check_u_max(args)
     if args.plot:
         if len(degs) < 2:
             raise CLIError("--plot draws a fold-angle sweep; give e.g. --fold-angle 0:90:5")
@@ -755,6 +760,18 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"foldwing: error: {message}\n")
 
 
+def _mode_count(text: str) -> int:
+    """``--n``: checked here, so the error names the option, not the library's n_modes."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = None
+    if n is None or not 1 <= n <= 60:
+        raise argparse.ArgumentTypeError(f"--n = {text[:40]} is out of range; "
+                                         f"allowed: an integer in [1, 60]")
+    return n
+
+
 def _common() -> argparse.ArgumentParser:
     c = _Parser(add_help=False)
     src = c.add_mutually_exclusive_group()
@@ -770,7 +787,7 @@ def _common() -> argparse.ArgumentParser:
     c.add_argument("--fold-angle", metavar="DEG",
                    help="fold angle ψ in DEGREES: 30, 0,30,60 or 0:90:5 (stop included); "
                         "default: the wing's own")
-    c.add_argument("--n", type=int, default=6, help="number of modes (1-60, default 6)")
+    c.add_argument("--n", type=_mode_count, default=6, help="number of modes (1-60, default 6)")
     c.add_argument("--time-budget", type=float, default=None, metavar="S",
                    help="seconds each solver call may take before it stops with an error "
                         "(default 120; inf for none)")

@@ -7,8 +7,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .aero import check_model
-from .flutter import FlutterResult, flutter
-from .params import Wing
+from .budget import check_budget
+from .flutter import FlutterResult, check_grid, flutter
+from .params import MAX_POINTS, Wing, check_wing, grid, integer
+from .solve import _check_n
+from .threads import limit_process, one_blas_thread
 
 __all__ = ["FlutterBoundary", "flutter_boundary"]
 
@@ -41,6 +44,7 @@ def _one(args) -> FlutterResult:
                    first_only=first_only, time_budget=time_budget)
 
 
+@one_blas_thread
 def flutter_boundary(wing: Wing, aero: str, fold_angles, u_max: float = 100.0,
                      n_modes: int = 6, du: float | None = None,
                      processes: int | None = 1, first_only: bool = False,
@@ -53,15 +57,20 @@ def flutter_boundary(wing: Wing, aero: str, fold_angles, u_max: float = 100.0,
     onset (faster: nothing beyond it is tracked).  ``time_budget`` (s)
     bounds each angle's flutter() call.
     """
+    # every argument checked here, before a worker starts: not once per angle in the pool
+    check_wing(wing)
     check_model(aero)
-    psis = np.atleast_1d(np.asarray(fold_angles, dtype=float))
-    for p in psis:
-        if not (0.0 <= p <= math.pi / 2):
-            raise ValueError(f"fold_angles contains {p!r} rad; allowed range [0, pi/2]")
+    psis = grid("fold_angles", fold_angles, 0.0, math.pi / 2, "rad")
+    n_modes = _check_n(n_modes, "n_modes")
+    check_grid(u_max, du)
+    check_budget(time_budget)
+    processes = 1 if processes is None else integer("processes", processes, 1, MAX_POINTS)
     jobs = [(wing, aero, float(p), u_max, n_modes, du, first_only, time_budget) for p in psis]
-    if processes is not None and processes > 1 and len(jobs) > 1:
+    if processes > 1 and len(jobs) > 1:
         from concurrent.futures import ProcessPoolExecutor
-        pool = ProcessPoolExecutor(processes)
+        # no more workers than angles (a fork pool starts them all at once); each
+        # with one BLAS thread, however it is started (fork, spawn)
+        pool = ProcessPoolExecutor(min(processes, len(jobs)), initializer=limit_process)
         try:
             futures = [pool.submit(_one, j) for j in jobs]
             res = [f.result() for f in futures]

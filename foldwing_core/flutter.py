@@ -31,8 +31,9 @@ from .boundary import characteristic, characteristic_tm
 from .brent import brentq
 from .budget import budgeted
 from .loci import Loci, _static_root, _upper, loci
-from .params import Wing
+from .params import MAX_POINTS, MAX_SPEED, Wing, check_wing, integer, real
 from .solve import _check_n, _newton, quiet
+from .threads import one_blas_thread
 
 __all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed"]
 
@@ -106,12 +107,16 @@ def _state(eta, aero):
     return np.where(re > tol, 1, np.where(re < -tol, -1, 0))
 
 
+@one_blas_thread
 def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
     """Lowest U∞ ≤ u_max (m/s) with F(0; U) = 0, refined to 1e-12 relative; nan if none.
 
     F(0; U) is smooth in U; a scan of ``n_scan`` speeds brackets its first sign
     change (two static roots within u_max/n_scan of each other would hide).
     """
+    check_wing(wing)
+    u_max = real("u_max", u_max, 0.0, MAX_SPEED, low_in=False, unit="m/s")
+    n_scan = integer("n_scan", n_scan, 1, MAX_POINTS)
     us = np.linspace(0.0, u_max, n_scan + 1)
     f = characteristic_tm(wing, "steady", 0.0, us)          # every speed in one call
     s = np.cos(f.imag)
@@ -256,6 +261,22 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float, rows
     return U, e, c
 
 
+def check_grid(u_max, du) -> tuple[float, float]:
+    """(u_max, du) of :func:`flutter` checked: u_max in (0, MAX_SPEED] m/s, du in
+    (0, u_max] m/s (None: u_max/100), at most MAX_POINTS speeds."""
+    u_max = real("u_max", u_max, 0.0, MAX_SPEED, low_in=False, unit="m/s")
+    if du is None:
+        return u_max, u_max / 100
+    du = real("du", du, 0.0, u_max, low_in=False, unit="m/s (up to u_max)")
+    steps = u_max / du                   # may be inf for a subnormal du
+    if steps > MAX_POINTS - 1:
+        raise ValueError(f"du = {du!r} m/s gives {steps + 1:.4g} speeds up to u_max = "
+                         f"{u_max:g} m/s; at most {MAX_POINTS}: du >= u_max/{MAX_POINTS - 1}"
+                         f" = {u_max / (MAX_POINTS - 1):.3g} m/s")
+    return u_max, du
+
+
+@one_blas_thread
 @budgeted
 @quiet
 def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
@@ -272,17 +293,10 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
     is the same as without it.  ``time_budget`` (s) bounds the whole call,
     as for :func:`~foldwing_core.solve.eigenvalues`.
     """
+    check_wing(wing)
     check_model(aero)
-    n_modes = _check_n(n_modes)
-    try:
-        u_max = float(u_max)
-    except (TypeError, ValueError):
-        raise ValueError(f"u_max = {u_max!r} is not a number; allowed range (0, inf) m/s") from None
-    if not (math.isfinite(u_max) and u_max > 0):
-        raise ValueError(f"u_max = {u_max!r} is out of range; allowed range (0, inf) m/s")
-    du = u_max / 100 if du is None else float(du)
-    if not (math.isfinite(du) and 0 < du <= u_max):
-        raise ValueError(f"du = {du!r} is out of range; allowed range (0, u_max] m/s")
+    n_modes = _check_n(n_modes, "n_modes")
+    u_max, du = check_grid(u_max, du)
     speeds = np.linspace(0.0, u_max, int(math.ceil(u_max / du)) + 1)
 
     def onset_seen(rows):

@@ -24,9 +24,10 @@ from .boundary import characteristic_tm
 from .brent import brentq
 from .budget import SolverTimeout, budgeted
 from .modes import _signature_near_root, end_states
-from .params import Wing
-from .solve import (SolverError, _check_n, _check_speed, _newton, eigenvalues, quiet,
+from .params import MAX_SPEED, Wing, check_wing, grid, real, short
+from .solve import (SolverError, _check_n, _newton, eigenvalues, quiet,
                     still_air_roots)
+from .threads import one_blas_thread
 
 __all__ = ["Loci", "loci", "Tracker"]
 
@@ -351,6 +352,7 @@ class Tracker:
         return self.eta
 
 
+@one_blas_thread
 @budgeted
 @quiet
 def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = None,
@@ -363,11 +365,17 @@ def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = 
     tracking ends and the loci end at that speed.  ``time_budget`` (s) as
     for :func:`~foldwing_core.solve.eigenvalues`.
     """
+    check_wing(wing)
     check_model(aero)
-    n_modes = _check_n(n_modes)
-    speeds = np.asarray([_check_speed(u) for u in np.atleast_1d(speeds)], dtype=float)
+    n_modes = _check_n(n_modes, "n_modes")
+    speeds = grid("speeds", speeds, 0.0, MAX_SPEED, "m/s")
     if len(speeds) == 0 or np.any(np.diff(speeds) < 0):
-        raise ValueError("speeds must be a non-empty ascending sequence of m/s ≥ 0")
+        raise ValueError(f"speeds = {short(speeds.tolist())} is not a non-empty ascending "
+                         f"sequence; allowed range of each [0, {MAX_SPEED:g}] m/s")
+    if h_max is not None:
+        h_max = real("h_max", h_max, 0.0, MAX_SPEED, low_in=False, unit="m/s")
+    if stop is not None and not callable(stop):
+        raise ValueError(f"stop = {short(stop)} is not callable; give a function or None")
     if h_max is None:
         spacing = np.diff(np.concatenate([[0.0], speeds])).max()
         h_max = max(min(spacing, 0.02 * max(speeds[-1], 1.0)), 1e-3)

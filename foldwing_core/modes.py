@@ -1,14 +1,17 @@
 """Mode shapes h1, φ1, h2, φ2 of an eigenvalue η (docs/model.md §4, Eq. 17)."""
 from __future__ import annotations
 
+import cmath
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
 from .aero import check_model
 from .boundary import boundary_matrix
-from .params import Wing
+from .params import MAX_POINTS, MAX_SPEED, Wing, check_wing, grid, integer, real, short
+from .threads import one_blas_thread
 
 __all__ = ["ModeShape", "mode_shape", "end_states"]
 
@@ -91,15 +94,31 @@ def _signature_near_root(D, S):
     return _signature(D, S)[0]
 
 
+@one_blas_thread
 def mode_shape(wing: Wing, aero: str, speed: float, eta: complex, y=None, n_points: int = 101
                ) -> ModeShape:
     """The mode of eigenvalue ``eta`` (rad/s) at ``speed`` (m/s).
 
     ``y`` may be a pair (y1, y2) of arrays of stations (m) on the two segments;
-    by default ``n_points`` equally spaced stations on each.
+    by default ``n_points`` (2 to MAX_POINTS) equally spaced stations on each.
     """
+    check_wing(wing)
     check_model(aero)
-    return _mode_shape(wing, aero, speed, eta, y, n_points, energy=True)
+    speed = real("speed", speed, 0.0, MAX_SPEED, unit="m/s")
+    if isinstance(eta, (bool, np.bool_)) or not isinstance(eta, numbers.Number) \
+            or not cmath.isfinite(eta):
+        raise ValueError(f"eta = {short(eta)} is not a finite complex number (rad/s)")
+    if y is None:
+        integer("n_points", n_points, 2, MAX_POINTS)
+    else:
+        try:
+            y1, y2 = y
+        except (TypeError, ValueError):
+            raise ValueError(f"y = {short(y)} is not a pair (y1, y2) of station arrays "
+                             f"(m)") from None
+        # the stations' own range ([0, l1], [0, l2]) is checked by _mode_shape
+        y = (grid("y1", y1, -np.inf, np.inf, "m"), grid("y2", y2, -np.inf, np.inf, "m"))
+    return _mode_shape(wing, aero, speed, complex(eta), y, n_points, energy=True)
 
 
 def _mode_shape(wing, aero, speed, eta, y, n_points, energy):

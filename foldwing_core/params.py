@@ -7,34 +7,153 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import reprlib
 from dataclasses import dataclass
 
-__all__ = ["Wing", "from_plate"]
+import numpy as np
 
-_POS = (0.0, math.inf, False, False)        # (low, high, low inclusive, high inclusive)
+__all__ = ["Wing", "from_plate", "LIMITS", "MAX_POINTS", "MAX_SPEED", "short", "real", "integer", "grid",
+           "complex_grid", "check_wing"]
+
+#: Most points in any grid a call is asked for (speeds, fold angles, stations):
+#: each speed or angle costs solver time (~1 ms to 0.2 s) and memory per mode,
+#: so beyond this a typo (``du=1e-9``) would exhaust memory or the budget.
+MAX_POINTS = 100_000
+
+#: Highest airspeed any call accepts, m/s: far beyond flight (and beyond the
+#: incompressible theory), low enough that the loads ~ρcU² stay finite.
+MAX_SPEED = 1e6
+
+#: (low, high, low inclusive, high inclusive, unit) of each Wing field.  The
+#: ends are far beyond any wing (a 1 µm chord, a 1000 km span, EI of 1e15 N·m²)
+#: and keep every product the solver forms (c⁴ρη², L⁴η²/EI, …) finite in double
+#: precision, which c = 1e300 was not.
+LIMITS = {
+    "c": (1e-6, 1e6, True, True, "m"),
+    "l1": (1e-6, 1e6, True, True, "m"),
+    "l2": (1e-6, 1e6, True, True, "m"),
+    "m": (1e-9, 1e9, True, True, "kg/m"),
+    "S_y": (-math.inf, math.inf, False, False, "kg"),   # and |S_y| < sqrt(m·I_y), below
+    "I_y": (1e-18, 1e12, True, True, "kg·m"),
+    "EI": (1e-9, 1e15, True, True, "N·m²"),
+    "GJ": (1e-9, 1e15, True, True, "N·m²"),
+    "a": (-1.0, 1.0, False, False, ""),
+    "k": (1e-12, math.inf, True, True, "N·m/rad"),   # inf: a rigid hinge
+    "psi": (0.0, math.pi / 2, True, True, "rad"),
+    "rho_inf": (0.0, 1e5, True, True, "kg/m³"),
+}
+
+_SHORT = reprlib.Repr()
+_SHORT.maxstring = _SHORT.maxother = 40
+_SHORT.maxlong = 24
+_SHORT.maxlist = _SHORT.maxtuple = _SHORT.maxdict = _SHORT.maxset = 4
+_SHORT.maxlevel = 2
 
 
-def _check(name: str, value, low: float, high: float, low_in: bool, high_in: bool,
-           allow_inf: bool = False) -> float:
-    """Return ``value`` as float or raise ``ValueError`` naming field, value and range."""
-    lo = "[" if low_in else "("
-    hi = "]" if high_in else ")"
-    rng = f"{lo}{low:g}, {'inf' if high == math.inf else f'{high:g}'}{hi}"
-    if allow_inf:
-        rng += " (inf allowed)"
+def short(value) -> str:
+    """``repr(value)`` cut to a readable length (a 400-digit integer, a huge list)."""
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10 ** 24:
+        # not str(value): past 4300 digits Python refuses to convert it
+        exp = math.floor(math.log10(abs(value)))
+        mant = 10 ** (math.log10(abs(value)) - exp)
+        return f"{'-' if value < 0 else ''}{mant:.6g}e+{exp} (an integer of {exp + 1} digits)"
+    try:
+        return _SHORT.repr(value)
+    except Exception:                    # a repr that fails must not hide the real error
+        return f"<{type(value).__name__}>"
+
+
+def _range(low: float, high: float, low_in: bool, high_in: bool, unit: str) -> str:
+    fmt = lambda x: "inf" if x == math.inf else "-inf" if x == -math.inf else f"{x:g}"  # noqa: E731
+    text = f"{'[' if low_in else '('}{fmt(low)}, {fmt(high)}{']' if high_in else ')'}"
+    return f"{text} {unit}" if unit else text
+
+
+def real(name: str, value, low: float = -math.inf, high: float = math.inf,
+         low_in: bool = True, high_in: bool = True, unit: str = "") -> float:
+    """``value`` as a float in the given range, else ``ValueError`` naming ``name``,
+    the (shortened) value and the allowed range.
+
+    Only real numbers are accepted (int, float, numpy scalars): not ``True``, not
+    the string ``"0.08"`` (a wing file rejects those too).  ±inf passes only
+    where it is an inclusive end of the range.
+    """
+    rng = _range(low, high, low_in, high_in, unit)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} = {short(value)} is not a number "
+                         f"({type(value).__name__}); allowed range {rng}")
     try:
         x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r} is not a number; allowed range {rng}") from None
-    if math.isnan(x) or (math.isinf(x) and not (allow_inf and x > 0)):
+    except OverflowError:                # an integer beyond float: out of any range
+        raise ValueError(f"{name} = {short(value)} is out of range; allowed range {rng}"
+                         ) from None
+    if math.isnan(x) or (math.isinf(x) and not ((x == low and low_in)
+                                                or (x == high and high_in))):
         raise ValueError(f"{name} = {x!r} is not finite; allowed range {rng}")
-    if math.isinf(x):
-        return x
     ok_lo = x >= low if low_in else x > low
     ok_hi = x <= high if high_in else x < high
     if not (ok_lo and ok_hi):
         raise ValueError(f"{name} = {x!r} is out of range; allowed range {rng}")
     return x
+
+
+def integer(name: str, value, low: int, high: int) -> int:
+    """``value`` as an int in [low, high] (numpy integers too; not bool, not 2.0)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name} = {short(value)} is not an integer "
+                         f"({type(value).__name__}); allowed: an integer in [{low}, {high}]")
+    if not low <= value <= high:
+        raise ValueError(f"{name} = {short(value)} is out of range; "
+                         f"allowed: an integer in [{low}, {high}]")
+    return int(value)
+
+
+def grid(name: str, values, low: float, high: float, unit: str,
+         max_points: int = MAX_POINTS) -> np.ndarray:
+    """``values`` (a number or a 1-d sequence of numbers) as a float array, each in
+    [low, high], at most ``max_points`` of them; else ``ValueError`` naming ``name``."""
+    rng = _range(low, high, True, True, unit)
+    try:
+        arr = np.atleast_1d(np.asarray(values))
+    except (TypeError, ValueError, OverflowError):          # ragged, say
+        arr = None
+    if arr is None or arr.ndim != 1 or arr.dtype.kind not in "iuf":
+        raise ValueError(f"{name} = {short(values)} is not a number or a 1-d sequence of "
+                         f"numbers; allowed range of each {rng}")
+    if arr.size > max_points:
+        raise ValueError(f"{name} has {arr.size} points; at most {max_points}")
+    arr = arr.astype(float)
+    bad = ~((arr >= low) & (arr <= high))                    # also nan
+    if bad.any():
+        raise ValueError(f"{name} contains {arr[bad][0]!r}; allowed range of each {rng}")
+    return arr
+
+
+def complex_grid(name: str, values, unit: str, max_points: int = MAX_POINTS) -> np.ndarray:
+    """``values`` (a number or a 1-d sequence of numbers) as a finite complex array."""
+    try:
+        arr = np.atleast_1d(np.asarray(values))
+    except (TypeError, ValueError, OverflowError):
+        arr = None
+    if arr is None or arr.ndim != 1 or arr.dtype.kind not in "iufc":
+        raise ValueError(f"{name} = {short(values)} is not a number or a 1-d sequence of "
+                         f"numbers ({unit})")
+    if arr.size > max_points:
+        raise ValueError(f"{name} has {arr.size} points; at most {max_points}")
+    arr = arr.astype(complex)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        raise ValueError(f"{name} contains {arr[bad][0]!r}; each must be finite ({unit})")
+    return arr
+
+
+def _check(name: str, value) -> float:
+    """A Wing field checked against :data:`LIMITS`."""
+    low, high, low_in, high_in, unit = LIMITS[name]
+    return real(name, value, low, high, low_in, high_in, unit)
 
 
 @dataclass(frozen=True)
@@ -66,6 +185,10 @@ class Wing:
         Fold angle, rad, 0 ≤ ψ ≤ π/2.
     rho_inf : float
         Free-stream air density, kg/m³ (0 means vacuum).
+
+    Every field must be a real number (not a bool, not a string) within
+    :data:`LIMITS`, and |S_y| < sqrt(m·I_y); otherwise ``ValueError`` names the
+    field, its value and the allowed range.
     """
 
     c: float
@@ -82,24 +205,14 @@ class Wing:
     rho_inf: float = 1.225
 
     def __post_init__(self):
-        spec = {
-            "c": _POS, "l1": _POS, "l2": _POS, "m": _POS, "I_y": _POS,
-            "EI": _POS, "GJ": _POS,
-            "S_y": (-math.inf, math.inf, False, False),
-            "a": (-1.0, 1.0, False, False),
-            "psi": (0.0, math.pi / 2, True, True),
-            "rho_inf": (0.0, math.inf, True, False),
-        }
-        for name, (lo, hi, li, hin) in spec.items():
-            object.__setattr__(self, name, _check(name, getattr(self, name), lo, hi, li, hin))
-        object.__setattr__(self, "k", _check("k", self.k, 0.0, math.inf, False, False,
-                                             allow_inf=True))
+        for name in LIMITS:
+            object.__setattr__(self, name, _check(name, getattr(self, name)))
         # The sectional mass matrix [[m, S_y], [S_y, I_y]] must be positive definite
         # (radius of gyration about the CM real); otherwise the kinetic energy is indefinite.
         bound = math.sqrt(self.m * self.I_y)
         if abs(self.S_y) >= bound:          # not S_y² ≥ m·I_y: that overflows for huge S_y
             raise ValueError(f"S_y = {self.S_y!r} is out of range; allowed range "
-                             f"(-{bound:g}, {bound:g}) = ±sqrt(m·I_y) with m = {self.m:g}, "
+                             f"(-{bound:g}, {bound:g}) kg = ±sqrt(m·I_y) with m = {self.m:g}, "
                              f"I_y = {self.I_y:g}")
 
     @property
@@ -120,6 +233,15 @@ class Wing:
         return dataclasses.asdict(self)
 
 
+def check_wing(wing) -> "Wing":
+    """``wing`` if it is a :class:`Wing`, else ``ValueError`` (a dict, say, would
+    fail deep in the solver with an AttributeError)."""
+    if not isinstance(wing, Wing):
+        raise ValueError(f"wing = {short(wing)} is not a Wing ({type(wing).__name__}); "
+                         f"build one with Wing(...), presets.duke() or wingfile.load_wing()")
+    return wing
+
+
 def from_plate(*, c: float, w: float, E: float, G: float, rho: float, x_P: float,
                lambda_P: float, l1: float, l2: float, k: float = math.inf,
                psi: float = 0.0, rho_inf: float = 1.225) -> Wing:
@@ -131,11 +253,11 @@ def from_plate(*, c: float, w: float, E: float, G: float, rho: float, x_P: float
     m = ρwc + λ_P, S_y = λ_P x_P, I_y = ρwc³/12 + λ_P x_P²,
     EI = E c w³/12, GJ = G c w³/3 (thin-plate limit of J).
     """
-    args = dict(c=c, w=w, E=E, G=G, rho=rho)
-    for name, v in args.items():
-        _check(name, v, *_POS)
-    _check("lambda_P", lambda_P, 0.0, math.inf, True, False)
-    _check("x_P", x_P, -math.inf, math.inf, False, False)
+    units = dict(c="m", w="m", E="Pa", G="Pa", rho="kg/m³")
+    c, w, E, G, rho = (real(name, v, 0.0, math.inf, False, False, units[name])
+                       for name, v in dict(c=c, w=w, E=E, G=G, rho=rho).items())
+    lambda_P = real("lambda_P", lambda_P, 0.0, math.inf, True, False, "kg/m")
+    x_P = real("x_P", x_P, -math.inf, math.inf, False, False, "m")
     return Wing(c=c, l1=l1, l2=l2,
                 m=rho * w * c + lambda_P,
                 S_y=lambda_P * x_P,

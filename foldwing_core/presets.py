@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from .params import Wing, from_plate
+from .params import LIMITS, Wing, from_plate, real, short
 
 __all__ = ["duke", "goland", "PRESETS", "by_name"]
 
@@ -13,6 +13,7 @@ def duke(fold_angle: float = 0.0, **changes) -> Wing:
 
     Table 3 prints the line-mass density λ_P = 1.5e-2 with unit m; it is kg/m.
     """
+    fold_angle = real("fold_angle", fold_angle, *LIMITS["psi"])   # named as the caller did
     wing = from_plate(c=8.00e-2, w=6.35e-4, E=7.00e10, G=2.50e10, rho=2.70e3,
                       x_P=2.00e-2, lambda_P=1.50e-2, l1=1.00e-1, l2=1.70e-1,
                       k=5.50e-1, psi=fold_angle)
@@ -38,7 +39,6 @@ PRESETS = {"duke": duke, "goland": goland}
 
 def by_name(name: str) -> Wing:
     """The preset ``name`` (one of :data:`PRESETS`) with its default fold angle."""
-    try:
-        return PRESETS[name]()
-    except KeyError:
-        raise ValueError(f"preset = {name!r} is unknown; allowed: {sorted(PRESETS)}") from None
+    if not isinstance(name, str) or name not in PRESETS:
+        raise ValueError(f"preset = {short(name)} is unknown; allowed: {', '.join(sorted(PRESETS))}")
+    return PRESETS[name]()

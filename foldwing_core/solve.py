@@ -24,7 +24,8 @@ from .aero import check_model
 from .budget import SolverError, SolverTimeout, budgeted
 from .boundary import boundary_matrix, characteristic, characteristic_and_basis
 from .brent import brentq
-from .params import Wing
+from .params import MAX_SPEED, Wing, check_wing, complex_grid, integer, real, short
+from .threads import one_blas_thread
 
 __all__ = ["Root", "refine", "refine_many", "residual", "imaginary_axis_roots", "real_axis_roots",
            "box_roots", "grid_roots", "eigenvalues", "natural_frequencies",
@@ -58,19 +59,18 @@ class Root:
     residual: float = float("nan")
 
 
-def _check_speed(U) -> float:
-    try:
-        U = float(U)
-    except (TypeError, ValueError):
-        raise ValueError(f"speed = {U!r} is not a number; allowed range [0, inf) m/s") from None
-    if not math.isfinite(U) or U < 0:
-        raise ValueError(f"speed = {U!r} is out of range; allowed range [0, inf) m/s")
-    return U
+def _check_speed(U, name: str = "speed") -> float:
+    return real(name, U, 0.0, MAX_SPEED, unit="m/s")
 
 
+@one_blas_thread
 def residual(wing: Wing, aero: str, U: float, eta) -> np.ndarray:
     """σ_min/σ_max of the scaled boundary matrix at ``eta`` (0 at an exact root)."""
-    D, _ = boundary_matrix(wing, aero, np.atleast_1d(eta), U)
+    check_wing(wing)
+    check_model(aero)
+    U = _check_speed(U, "U")
+    eta = complex_grid("eta", eta, "rad/s")
+    D, _ = boundary_matrix(wing, aero, eta, U)
     s = np.linalg.svd(D, compute_uv=False)
     return s[:, -1] / s[:, 0]
 
@@ -289,19 +289,19 @@ def _still_air(wing: Wing, aero: str, n: int) -> np.ndarray:
     raise SolverError(f"found only {len(w)} of n = {n} still-air modes below {omega_max:g} rad/s")
 
 
+@one_blas_thread
 @budgeted
 @quiet
 def natural_frequencies(wing: Wing, n: int = 6) -> np.ndarray:
     """The first ``n`` natural frequencies in vacuo (Hz): structure only, no air.
     ``time_budget`` (s) as for :func:`eigenvalues`."""
+    check_wing(wing)
     n = _check_n(n)
     return still_air_roots(wing.replace(rho_inf=0.0), "steady", n) / (2 * math.pi)
 
 
-def _check_n(n) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= 60:
-        raise ValueError(f"n = {n!r} is out of range; allowed: an integer in [1, 60]")
-    return int(n)
+def _check_n(n, name: str = "n") -> int:
+    return integer(name, n, 1, 60)
 
 
 # --------------------------------------------------------------------------- argument principle
@@ -509,6 +509,7 @@ def search_box(wing: Wing, aero: str, n: int, scale: float = 1.0):
     return (-top, top, 1e-3 * top, top)
 
 
+@one_blas_thread
 @budgeted
 @quiet
 def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
@@ -541,11 +542,12 @@ def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
     -------
     ndarray of complex, Im η ≥ 0, sorted by Im η (then Re η).
     """
+    check_wing(wing)
     check_model(aero)
     U = _check_speed(speed)
     n = _check_n(n)
-    if method not in ("argument", "grid"):
-        raise ValueError(f"method = {method!r} is unknown; allowed: argument, grid")
+    if not isinstance(method, str) or method not in ("argument", "grid"):
+        raise ValueError(f"method = {short(method)} is unknown; allowed: argument, grid")
     scale = 1.0
     for _ in range(6):
         box = search_box(wing, aero, n, scale)

@@ -16,7 +16,15 @@ Example (``duke.yaml``)::
 
 Every problem (unreadable file, bad syntax, unknown/missing/duplicate field,
 wrong type, out-of-range value) raises :class:`WingFileError`, a
-``ValueError`` whose one-line message names the file and the field.
+``ValueError`` whose one-line message names the file and the field; values
+in it are shortened (:func:`foldwing_core.params.short`), so it stays short
+whatever the file holds.
+
+A wing file is a few hundred bytes, so the reader refuses what no wing file
+needs and an attacker would use: files over :data:`MAX_BYTES`, YAML aliases
+(``*name``) of lists or mappings (an "alias bomb" of 600 bytes expands to
+10⁸ elements), more than :data:`MAX_ALIASES` aliases, nesting deeper than
+:data:`MAX_DEPTH`, and field names that are not text.
 """
 from __future__ import annotations
 
@@ -25,10 +33,17 @@ import math
 import os
 import re
 
-from .params import Wing
+from .params import Wing, short
 
-__all__ = ["FIELDS", "REQUIRED", "WingFileError", "load_wing", "save_wing", "wing_to_record",
-           "wing_from_record"]
+__all__ = ["FIELDS", "REQUIRED", "MAX_BYTES", "MAX_ALIASES", "MAX_DEPTH", "WingFileError",
+           "load_wing", "save_wing", "wing_to_record", "wing_from_record"]
+
+#: Largest wing file read, bytes (a full wing file with comments is ~1 KB).
+MAX_BYTES = 64 * 1024
+#: Most YAML aliases in one file; each must name a scalar (a number).
+MAX_ALIASES = 64
+#: Deepest nesting of YAML/JSON collections read (a wing file is one flat mapping).
+MAX_DEPTH = 8
 
 #: field → (unit, meaning), in file order.  ``fold_angle_deg`` and ``psi`` are
 #: alternatives for the same quantity.
@@ -61,15 +76,15 @@ class WingFileError(ValueError):
 def _number(src: str, name: str, value) -> float:
     """``value`` as float; only ``k`` may be the word "inf"."""
     if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-        raise WingFileError(f"{src}: {name} = {value!r} has the wrong type "
+        raise WingFileError(f"{src}: {name} = {short(value)} has the wrong type "
                             f"({type(value).__name__}); expected a number in {FIELDS[name][0]}")
     if isinstance(value, str):
         if name == "k" and value.strip().lower() in _INF_WORDS:
             return math.inf
         hint = ' or "inf"' if name == "k" else ""
-        raise WingFileError(f"{src}: {name} = {value!r} is not a number; expected a "
+        raise WingFileError(f"{src}: {name} = {short(value)} is not a number; expected a "
                             f"number in {FIELDS[name][0]}{hint}")
-    return float(value)
+    return value          # an int beyond float (400 digits) is Wing's range error
 
 
 def wing_from_record(record, src: str = "wing") -> Wing:
@@ -84,8 +99,9 @@ def wing_from_record(record, src: str = "wing") -> Wing:
                             f"got {type(record).__name__}")
     unknown = sorted(set(record) - set(FIELDS) - set(_META), key=str)
     if unknown:
-        raise WingFileError(f"{src}: unknown field(s) {', '.join(map(str, unknown))}; "
-                            f"allowed: {', '.join(FIELDS)}, description")
+        more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
+        raise WingFileError(f"{src}: unknown field(s) {', '.join(_cut(str(k)) for k in unknown[:5])}"
+                            f"{more}; allowed: {', '.join(FIELDS)}, description")
     missing = [f for f in REQUIRED if f not in record]
     if missing:
         raise WingFileError(f"{src}: missing required field(s) {', '.join(missing)}")
@@ -96,19 +112,13 @@ def wing_from_record(record, src: str = "wing") -> Wing:
     if "fold_angle_deg" in values:
         deg = values.pop("fold_angle_deg")
         if not 0.0 <= deg <= 90.0:          # a range in the unit the user typed
-            raise WingFileError(f"{src}: fold_angle_deg = {deg!r} is out of range; "
+            raise WingFileError(f"{src}: fold_angle_deg = {short(deg)} is out of range; "
                                 f"allowed range [0, 90] deg")
         values["psi"] = math.radians(deg)
     try:
         return Wing(**values)
-    except ValueError as exc:
-        raise WingFileError(f"{src}: {exc}{_unit_of(str(exc))}") from None
-
-
-def _unit_of(message: str) -> str:
-    """" (unit)" for the field a core message starts with ("c = -1.0 is ...")."""
-    name = message.split(" ", 1)[0]
-    return f" ({FIELDS[name][0]})" if name in FIELDS and FIELDS[name][0] != "1" else ""
+    except ValueError as exc:               # the core's message carries the unit
+        raise WingFileError(f"{src}: {exc}") from None
 
 
 def _degrees(psi: float) -> float:
@@ -153,8 +163,9 @@ def _no_duplicates(src):
 
 
 def _yaml_loader(src):
-    """A SafeLoader that reads YAML 1.2 floats (``7e10``, ``1.5e-2``) as numbers and
-    rejects duplicate keys.
+    """A SafeLoader that reads YAML 1.2 floats (``7e10``, ``1.5e-2``) as numbers,
+    rejects duplicate keys and keys that are not scalars, and bounds aliases and
+    nesting (module docstring).
 
     PyYAML follows YAML 1.1, where a float needs a dot and a signed exponent, so
     ``7e10`` would be the *string* "7e10" — a trap in a file of SI values.
@@ -162,7 +173,32 @@ def _yaml_loader(src):
     import yaml
 
     class Loader(yaml.SafeLoader):
-        pass
+        aliases = depth = 0
+
+        def compose_node(self, parent, index):
+            # bound what the composer builds: the file's size bounds the rest
+            if self.check_event(yaml.AliasEvent):
+                event = self.peek_event()
+                line = event.start_mark.line + 1
+                self.aliases += 1
+                if self.aliases > MAX_ALIASES:
+                    raise WingFileError(f"{src}: more than {MAX_ALIASES} YAML aliases "
+                                        f"(line {line}); a wing file needs none")
+                target = self.anchors.get(event.anchor)
+                if target is not None and not isinstance(target, yaml.ScalarNode):
+                    raise WingFileError(f"{src}: YAML alias *{_cut(event.anchor)} (line {line}) "
+                                        f"repeats a list or mapping; aliases may only repeat "
+                                        f"a number")
+                return super().compose_node(parent, index)
+            self.depth += 1
+            try:
+                if self.depth > MAX_DEPTH:
+                    line = self.peek_event().start_mark.line + 1
+                    raise WingFileError(f"{src}: YAML nested more than {MAX_DEPTH} levels "
+                                        f"deep (line {line}); a wing file is one flat mapping")
+                return super().compose_node(parent, index)
+            finally:
+                self.depth -= 1
 
     Loader.add_implicit_resolver(
         "tag:yaml.org,2002:float",
@@ -172,15 +208,29 @@ def _yaml_loader(src):
     def mapping(loader, node):
         keys = set()
         for key_node, _ in node.value:
+            if not isinstance(key_node, yaml.ScalarNode):       # unhashable: a list, say
+                raise WingFileError(f"{src}: a field name must be a word, not a "
+                                    f"{'list' if isinstance(key_node, yaml.SequenceNode) else 'mapping'}"
+                                    f" (line {key_node.start_mark.line + 1})")
             key = loader.construct_object(key_node)
             if key in keys:
-                raise WingFileError(f"{src}: field {key} is given twice "
+                raise WingFileError(f"{src}: field {_cut(str(key))} is given twice "
                                     f"(line {key_node.start_mark.line + 1})")
             keys.add(key)
         return loader.construct_mapping(node)
 
     Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, mapping)
     return Loader
+
+
+def _cut(text: str, n: int = 40) -> str:
+    return text if len(text) <= n else text[:n - 1] + "…"
+
+
+def _first(exc) -> str:
+    """The first clause of an error's message, at most 100 characters."""
+    text = str(exc).splitlines()[0].split(";")[0] if str(exc) else type(exc).__name__
+    return _cut(text, 100)
 
 
 def _parse(text: str, kind: str, src: str):
@@ -190,6 +240,13 @@ def _parse(text: str, kind: str, src: str):
         except json.JSONDecodeError as exc:
             raise WingFileError(f"{src}: invalid JSON: {exc.msg} at line {exc.lineno} "
                                 f"column {exc.colno}") from None
+        except RecursionError:
+            raise WingFileError(f"{src}: invalid JSON: nested too deeply; a wing file is "
+                                f"one flat object") from None
+        except WingFileError:
+            raise
+        except ValueError as exc:        # an integer of more than 4300 digits, say
+            raise WingFileError(f"{src}: invalid JSON: {_first(exc)}") from None
     try:
         import yaml
     except ImportError:
@@ -201,7 +258,11 @@ def _parse(text: str, kind: str, src: str):
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1} column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise WingFileError(f"{src}: invalid YAML: {problem}{where}") from None
+        raise WingFileError(f"{src}: invalid YAML: {_first(problem)}{where}") from None
+    except WingFileError:
+        raise
+    except ValueError as exc:            # an integer of more than 4300 digits, say
+        raise WingFileError(f"{src}: invalid YAML: {_first(exc)}") from None
 
 
 def _kind(path: str) -> str:
@@ -216,12 +277,20 @@ def _kind(path: str) -> str:
 
 def load_wing(path: str) -> Wing:
     """Read the wing in ``path`` (.yaml, .yml or .json; schema in the module docstring)."""
+    if not isinstance(path, (str, os.PathLike)):       # an int would open a descriptor
+        raise WingFileError(f"path = {short(path)} is not a file name ({type(path).__name__})")
+    path = os.fspath(path)
     kind = _kind(path)
     try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
+        with open(path, "rb") as f:
+            data = f.read(MAX_BYTES + 1)       # not all: the path may be /dev/zero
     except OSError as exc:
         raise WingFileError(f"{path}: cannot read wing file: {exc.strerror}") from None
+    if len(data) > MAX_BYTES:
+        raise WingFileError(f"{path}: wing file is larger than {MAX_BYTES} bytes; "
+                            f"a wing file is a few hundred")
+    try:
+        text = data.decode("utf-8")
     except UnicodeDecodeError:
         raise WingFileError(f"{path}: wing file is not UTF-8 text") from None
     return wing_from_record(_parse(text, kind, path), path)

@@ -423,7 +423,8 @@ def background(idle: bool) -> None:                    # pragma: no cover - in t
     idle process gets almost no CPU, so it is used only where an envelope already
     serves (the exact refinements, a rebuild); a first build runs at nice +10.
     """
-    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    # one BLAS thread: BLAS is loaded by now, so OPENBLAS_NUM_THREADS would be too late
+    foldwing_core.threads.limit_process()
     if idle and hasattr(os, "SCHED_IDLE"):
         try:
             os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))

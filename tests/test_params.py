@@ -25,19 +25,19 @@ def test_goland_preset():
 
 
 @pytest.mark.parametrize("field,value,text", [
-    ("c", 0.0, "c = 0.0 is out of range; allowed range (0, inf)"),
-    ("l2", -1.0, "l2 = -1.0 is out of range"),
-    ("psi", 2.0, "psi = 2.0 is out of range; allowed range [0, 1.5708]"),
-    ("k", 0.0, "k = 0.0 is out of range; allowed range (0, inf) (inf allowed)"),
-    ("EI", float("nan"), "EI = nan is not finite"),
-    ("rho_inf", float("inf"), "rho_inf = inf is not finite"),
+    ("c", 0.0, "c = 0.0 is out of range; allowed range [1e-06, 1e+06] m"),
+    ("l2", -1.0, "l2 = -1.0 is out of range; allowed range [1e-06, 1e+06] m"),
+    ("psi", 2.0, "psi = 2.0 is out of range; allowed range [0, 1.5708] rad"),
+    ("k", 0.0, "k = 0.0 is out of range; allowed range [1e-12, inf] N·m/rad"),
+    ("EI", float("nan"), "EI = nan is not finite; allowed range [1e-09, 1e+15] N·m²"),
+    ("rho_inf", float("inf"), "rho_inf = inf is not finite; allowed range [0, 100000] kg/m³"),
     ("a", 1.5, "a = 1.5 is out of range; allowed range (-1, 1)"),
-    ("m", "heavy", "m = 'heavy' is not a number"),
+    ("m", "heavy", "m = 'heavy' is not a number (str); allowed range [1e-09, 1e+09] kg/m"),
 ])
 def test_invalid_field_names_field_value_and_range(field, value, text):
     with pytest.raises(ValueError) as e:
         presets.duke().replace(**{field: value})
-    assert text in str(e.value)
+    assert str(e.value) == text
 
 
 def test_mass_matrix_must_be_positive_definite():

@@ -82,11 +82,11 @@ def test_mode_shape_satisfies_constraints_and_labels():
 
 
 def test_bad_inputs_name_the_parameter():
-    with pytest.raises(ValueError, match=r"speed = -1.0 is out of range; allowed range \[0, inf\)"):
+    with pytest.raises(ValueError, match=r"^speed = -1.0 is out of range; allowed range \[0, 1e\+06\] m/s$"):
         eigenvalues(WING, "steady", -1.0)
     with pytest.raises(ValueError, match="n = 0 is out of range"):
         eigenvalues(WING, "steady", 1.0, 0)
-    with pytest.raises(ValueError, match="speeds must be a non-empty ascending"):
+    with pytest.raises(ValueError, match=r"^speeds = \[3.0, 1.0\] is not a non-empty ascending sequence"):
         loci(WING, "steady", [3.0, 1.0])
     with pytest.raises(ValueError, match="method = 'p-k' is unknown"):
         eigenvalues(WING, "steady", 1.0, method="p-k")
