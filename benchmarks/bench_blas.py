@@ -9,7 +9,7 @@ Runs, side by side in one run, each in a fresh subprocess:
 * ``OPENBLAS=1``: the same with ``OPENBLAS_NUM_THREADS=1`` (what scripts/test sets);
 * with ``--unprotected`` also ``default, unprotected``: the default environment
   with the library's own limit (foldwing_core/threads.py) switched off — the
-  cliff as it was.
+  cliff as it was (the flutter() call only: its sweep takes many minutes).
 
 and in each times (1) one ``flutter()`` call, duke at ψ = 30°, unsteady,
 u_max = 60 m/s (median of 7 cold calls: the still-air cache cleared), and
@@ -57,15 +57,18 @@ def child(unprotected: bool) -> dict:
         t = time.perf_counter()
         r = flutter(wing, "unsteady", u_max=60.0)
         times.append(time.perf_counter() - t)
+    out = dict(blas_threads=blas_threads, flutter_s=float(np.median(times)),
+               flutter_speed=r.speed, sweep_s=math.nan, sweep_speeds={})
+    if unprotected:
+        return out
     psis = np.radians(np.arange(0.0, 90.0 + 1e-9, 1.0))
     t = time.perf_counter()
     sweep = {a: flutter_boundary(presets.duke(), a, psis, u_max=60.0, processes=2).speed
              for a in ("steady", "quasi_steady", "unsteady")}
-    t_sweep = time.perf_counter() - t
-    return dict(blas_threads=blas_threads, flutter_s=float(np.median(times)),
-                flutter_speed=r.speed, sweep_s=t_sweep,
-                sweep_speeds={a: [None if math.isnan(v) else v for v in s.tolist()]
-                              for a, s in sweep.items()})
+    out.update(sweep_s=time.perf_counter() - t,
+               sweep_speeds={a: [None if math.isnan(v) else v for v in s.tolist()]
+                             for a, s in sweep.items()})
+    return out
 
 
 def run(variant: str) -> dict:
@@ -83,7 +86,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--unprotected", action="store_true",
-                    help="also run with the library's limit off (the sweep then takes minutes)")
+                    help="also time flutter() with the library's limit off")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
@@ -105,7 +108,7 @@ def main():
     for v in variants:
         r = best[v]
         pairs = [(r["flutter_speed"], ref["flutter_speed"])] + [
-            (x, y) for a in ref["sweep_speeds"]
+            (x, y) for a in r["sweep_speeds"]
             for x, y in zip(r["sweep_speeds"][a], ref["sweep_speeds"][a])]
         diff = max(0.0 if x is None and y is None else
                    math.inf if x is None or y is None else abs(x - y) / abs(y)

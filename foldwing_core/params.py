@@ -58,12 +58,15 @@ def short(value) -> str:
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10 ** 24:
         # not str(value): past 4300 digits Python refuses to convert it
         exp = math.floor(math.log10(abs(value)))
-        mant = 10 ** (math.log10(abs(value)) - exp)
-        return f"{'-' if value < 0 else ''}{mant:.6g}e+{exp} (an integer of {exp + 1} digits)"
+        exp -= 10 ** exp > abs(value)                # log10 rounds up just below 10^n
+        mant = abs(value) / 10 ** exp
+        shown = f"{mant:.6g}e+{exp}" if mant < 9.999995 else f"1e+{exp + 1}"
+        return f"{'-' if value < 0 else ''}{shown} (an integer of {exp + 1} digits)"
     try:
-        return _SHORT.repr(value)
+        text = _SHORT.repr(value)
     except Exception:                    # a repr that fails must not hide the real error
         return f"<{type(value).__name__}>"
+    return text if len(text) <= 60 else f"{text[:40]}...{text[-17:]}"
 
 
 def _range(low: float, high: float, low_in: bool, high_in: bool, unit: str) -> str:
@@ -128,7 +131,7 @@ def grid(name: str, values, low: float, high: float, unit: str,
     arr = arr.astype(float)
     bad = ~((arr >= low) & (arr <= high))                    # also nan
     if bad.any():
-        raise ValueError(f"{name} contains {arr[bad][0]!r}; allowed range of each {rng}")
+        raise ValueError(f"{name} contains {float(arr[bad][0])!r}; allowed range of each {rng}")
     return arr
 
 
@@ -146,7 +149,7 @@ def complex_grid(name: str, values, unit: str, max_points: int = MAX_POINTS) -> 
     arr = arr.astype(complex)
     bad = ~np.isfinite(arr)
     if bad.any():
-        raise ValueError(f"{name} contains {arr[bad][0]!r}; each must be finite ({unit})")
+        raise ValueError(f"{name} contains {complex(arr[bad][0])!r}; each must be finite ({unit})")
     return arr
 
 
