@@ -87,7 +87,7 @@ CASES = {
         lambda: fc.eigenvalues({"c": 0.08}, "steady", 1.0),
         "wing = {'c': 0.08} is not a Wing (dict); build one with Wing(...), presets.duke() "
         "or wingfile.load_wing()"),
-    "aero a list (was TypeError)": (
+    "aero a list": (
         lambda: fc.loci(W, ["steady"], [0.0, 1.0]),
         "aero = ['steady'] is unknown; allowed: steady, quasi_steady, unsteady"),
     "loci ragged speeds (numpy's message)": (
