@@ -35,7 +35,7 @@ THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
                "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
-def child(unprotected: bool) -> dict:
+def child(unprotected: bool, step: float) -> dict:
     """The measurements, in this (fresh) process."""
     sys.path.insert(0, ROOT)
     import numpy as np
@@ -61,7 +61,7 @@ def child(unprotected: bool) -> dict:
                flutter_speed=r.speed, sweep_s=math.nan, sweep_speeds={})
     if unprotected:
         return out
-    psis = np.radians(np.arange(0.0, 90.0 + 1e-9, 1.0))
+    psis = np.radians(np.arange(0.0, 90.0 + 1e-9, step))
     t = time.perf_counter()
     sweep = {a: flutter_boundary(presets.duke(), a, psis, u_max=60.0, processes=2).speed
              for a in ("steady", "quasi_steady", "unsteady")}
@@ -71,11 +71,11 @@ def child(unprotected: bool) -> dict:
     return out
 
 
-def run(variant: str) -> dict:
+def run(variant: str, step: float) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in THREAD_VARS}
     if variant == "OPENBLAS=1":
         env["OPENBLAS_NUM_THREADS"] = "1"
-    cmd = [sys.executable, os.path.abspath(__file__), "--child"]
+    cmd = [sys.executable, os.path.abspath(__file__), "--child", "--step", str(step)]
     if variant.endswith("unprotected"):
         cmd.append("--unprotected")
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
@@ -87,22 +87,24 @@ def main():
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--unprotected", action="store_true",
                     help="also time flutter() with the library's limit off")
+    ap.add_argument("--step", type=float, default=1.0,
+                    help="fold-angle step of the sweep, deg (default 1: the paper's 91 angles)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
-        print(json.dumps(child(a.unprotected)))
+        print(json.dumps(child(a.unprotected, a.step)))
         return
     variants = ["default", "OPENBLAS=1"] + (["default, unprotected"] if a.unprotected else [])
     best = {}
     for _ in range(a.repeat):
         for v in variants:
-            r = run(v)
+            r = run(v, a.step)
             b = best.setdefault(v, r)
             b["flutter_s"] = min(b["flutter_s"], r["flutter_s"])
             b["sweep_s"] = min(b["sweep_s"], r["sweep_s"])
     ref = best["OPENBLAS=1"]
     print(f"# load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; "
-          f"best of {a.repeat} rounds")
+          f"best of {a.repeat} rounds; sweep every {a.step:g} deg")
     print(f"{'environment':<22} {'BLAS threads':>12} {'flutter() [s]':>14} {'ratio':>6} "
           f"{'Fig. 7 sweep [s]':>17} {'ratio':>6}  max rel. speed difference")
     for v in variants:

@@ -3,8 +3,8 @@
 The solver works on batches of 12×12 matrices.  Threaded OpenBLAS splits each
 such product over the cores and then spends more time waking and joining its
 threads than computing: on 2 cores one ``flutter()`` call took 2.1 s instead of
-0.17 s, the Fig. 7 sweep 182 s instead of 18 s (docs/performance.md,
-``benchmarks/bench_blas.py``).  Users do not set ``OPENBLAS_NUM_THREADS``, so
+0.17 s, the Fig. 7 sweep 182 s instead of 18 s (issue 15; measured side by side
+by ``benchmarks/bench_blas.py``).  Users do not set ``OPENBLAS_NUM_THREADS``, so
 every public entry point is wrapped in :func:`one_blas_thread`: the outermost
 call limits every BLAS library of the process to one thread (threadpoolctl) and
 restores the caller's limits when it returns; nested calls only count.  Worker

@@ -356,3 +356,14 @@ def test_cli_alias_bomb_is_one_line_status_2(tmp_path):
     assert (r.returncode, r.stdout) == (2, "")
     assert r.stderr == (f"foldwing: error: {p}: YAML alias *l0 (line 2) repeats a list or "
                         f"mapping; aliases may only repeat a number\n")
+
+
+def test_the_node_reads_wing_files_with_the_same_bounded_reader(tmp_path):
+    """The monitor's `wing` parameter and ~/reload go through foldwing_ros.envelope.load_wing."""
+    from foldwing_ros.envelope import load_wing
+    p = tmp_path / "bomb.yaml"
+    p.write_text(bomb(8) + REQ.replace("c: 0.08\n", ""))
+    with pytest.raises(wingfile.WingFileError) as e:
+        load_wing(str(p))
+    assert str(e.value) == (f"{p}: YAML alias *l0 (line 2) repeats a list or mapping; "
+                            f"aliases may only repeat a number")
