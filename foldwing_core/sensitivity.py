@@ -60,6 +60,7 @@ from .boundary import characteristic, characteristic_tm
 from .budget import budgeted
 from .flutter import FlutterResult, flutter
 from .params import Wing
+from .threads import one_blas_thread
 
 __all__ = ["FlutterSensitivity", "flutter_sensitivity", "FIELD_UNITS"]
 
@@ -248,6 +249,7 @@ def _divergence(wing, params, U_D):
     return out
 
 
+@one_blas_thread
 @budgeted
 def flutter_sensitivity(wing: Wing, aero: str, params, *, u_max: float = 100.0,
                         n_modes: int = 6, result: FlutterResult | None = None
