@@ -50,5 +50,10 @@ setup(
             "monitor = foldwing_ros.monitor:main",
             "sim_controller = foldwing_ros.sim_controller:main",
         ],
+        # sub-commands of the `foldwing` CLI that live here, not in the core
+        "foldwing.commands": [
+            "replay = foldwing_ros.mcap_tools:replay_main",
+            "mcap = foldwing_ros.mcap_tools:mcap_main",
+        ],
     },
 )

@@ -9,7 +9,8 @@ document.  Errors are one line on stderr and exit status 2.
 
 A new sub-command is a ``_add_<name>`` function registered in
 :data:`COMMANDS` that adds its parser and sets ``run`` to a function
-``(args) -> Report``.
+``(args) -> Report``.  Other installed packages add theirs through the
+:data:`PLUGIN_GROUP` entry points (``foldwing replay``, ``foldwing mcap``).
 """
 from __future__ import annotations
 
@@ -26,18 +27,17 @@ import numpy as np
 
 from . import (MODELS, FlutterBoundary, SolverError, __version__, eigenvalues, flutter_boundary,
                loci, mode_shape, natural_frequencies, presets)
-from .flutter import NEUTRAL
+from .aero import STEADY, check_model
+from .flutter import stability
 from .params import MAX_POINTS, MAX_SPEED
 from .solve import residual
 from .wingfile import FIELDS, load_wing, save_wing, wing_from_record, wing_to_record
 
 __all__ = ["main", "build_parser", "Report", "CLIError", "loci_figure", "envelope_figure",
-           "parse_grid", "SCHEMA"]
+           "parse_grid", "SCHEMA", "PLUGIN_GROUP", "plugin_commands"]
 
 #: Identifies the layout of the ``--json`` document (docs/cli.md); bumped on breaking change.
 SCHEMA = "foldwing-cli/1"
-MODEL_TITLES = {"steady": "steady", "quasi_steady": "quasi-steady",
-                "unsteady": "unsteady (Theodorsen)"}
 _MAX_GRID = MAX_POINTS
 
 
@@ -257,13 +257,6 @@ def _title(source: str, wing, degs, what: str) -> str:
     return f"# {what}: {_label(source)}, {angle}, rho_inf = {wing.rho_inf:g} kg/m^3"
 
 
-def _unstable(eta: np.ndarray, aero: str) -> np.ndarray:
-    """True where η grows — flutter.py's rule: Re η > 0, or for the steady model, whose
-    roots come in pairs ±η̄, any root off the imaginary axis (docs/model.md §7)."""
-    re = np.abs(eta.real) if aero == "steady" else eta.real
-    return re > NEUTRAL * np.abs(eta)
-
-
 # =========================================================================== wing
 def run_wing(args) -> Report:
     """Show (and with ``--save`` write) the wing the other commands would use."""
@@ -304,7 +297,7 @@ def run_modes(args) -> Report:
         vac = w.replace(rho_inf=0.0)
         for k, f in enumerate(natural_frequencies(w, args.n, time_budget=args.time_budget)):
             # U = 0 in vacuo: the structure's own mode, whatever the model
-            ms = mode_shape(vac, "steady", 0.0, 2j * math.pi * f)
+            ms = mode_shape(vac, STEADY, 0.0, 2j * math.pi * f)
             rows.append(dict(fold_angle_deg=float(deg), mode=k, frequency_hz=float(f),
                              omega_rad_s=2 * math.pi * float(f),
                              kind="bending" if ms.bending_fraction >= 0.5 else "torsion",
@@ -607,7 +600,7 @@ def _require_matplotlib():
         from matplotlib.figure import Figure  # noqa: F401
     except ImportError:
         raise CLIError("--plot needs matplotlib, which is not installed; "
-                       "pip install 'foldwing_ros[plot]' (or pip install matplotlib)") from None
+                       "pip install matplotlib (the package's [plot] extra)") from None
 
 
 def _save(fig, path: str):
@@ -656,12 +649,12 @@ def loci_figure(tracked: dict, title: str = ""):
         top.axhline(0.0, color="0.6", lw=0.8)
         for k in range(lc.eta.shape[1]):
             e = lc.eta[:, k]
-            for a, b, bad in _runs(_unstable(e, aero)):
+            for a, b, bad in _runs(stability(e, aero) == 1):
                 style = dict(color=colours[k % 10], ls="--" if bad else "-", lw=1.5,
                              gid=f"mode{k}")
                 top.plot(lc.speeds[a:b], e.real[a:b], **style)
                 bottom.plot(lc.speeds[a:b], e.imag[a:b], **style)
-        top.set_title(MODEL_TITLES.get(aero, aero))
+        top.set_title(check_model(aero).title)
         top.set_ylabel("Re η [1/s]")
         bottom.set_ylabel("Im η [rad/s]")
         bottom.set_xlabel("U∞ [m/s]")
@@ -714,7 +707,7 @@ def envelope_figure(bounds: dict, degs, title: str = ""):
         div = np.array([k == "divergence" for k in fb.kind])
         u = np.where(flut, fb.speed, np.nan)
         f = np.where(flut, fb.frequency, np.nan)
-        label = MODEL_TITLES.get(aero, aero)
+        label = check_model(aero).title
         ax_u.plot(degs, u, "-o", color=colour, ms=3.5, label=label, gid=f"model:{aero}")
         ax_f.plot(degs, f, "-o", color=colour, ms=3.5, label=label, gid=f"model:{aero}")
         ch = fb.mode_changes
@@ -801,15 +794,27 @@ COMMANDS = {"wing": _add_wing, "modes": _add_modes, "eig": _add_eig, "loci": _ad
             "flutter": _add_flutter}
 
 
+class _TopParser(_Parser):
+    """The top-level parser: its help lists the plugin commands (looked up only then)."""
+
+    def format_help(self):
+        names = sorted(plugin_commands())
+        extra = (f"More commands from installed packages ({PLUGIN_GROUP}): "
+                 + ", ".join(f"foldwing {n}" for n in names) + " (each with --help).")
+        own, self.epilog = self.epilog, " ".join(filter(None, [self.epilog, names and extra]))
+        try:
+            return super().format_help()
+        finally:
+            self.epilog = own
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``foldwing`` argument parser with every sub-command of :data:`COMMANDS`."""
-    p = _Parser(prog="foldwing",
+    p = _TopParser(prog="foldwing",
                 description="Exact flutter eigenvalues of a two-segment folding wing "
                             "(Liska & Dowell 2009). Fold angles in degrees; all else SI.",
                 epilog="Design studies (need dask, pyarrow): foldwing study run STUDY.yaml -o OUT, "
-                       "foldwing study plot OUT --x X --y Y -o PNG. "
-                       "Session tools (foldwing_ros, need mcap): foldwing mcap recover FILE, "
-                       "foldwing mcap info FILE, foldwing replay FILE.")
+                       "foldwing study plot OUT --x X --y Y -o PNG.")
     p.add_argument("--version", action="version", version=f"foldwing {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     common = _common()
@@ -837,24 +842,27 @@ def _document(args, rep: Report) -> dict:
                    "diagnostics": rep.diagnostics})
 
 
-def _session_tools(argv) -> int:
-    """``foldwing mcap recover|info FILE`` and ``foldwing replay FILE``: the session
-    tools of foldwing_ros, reached from here at the edge only (the core library
-    never imports foldwing_ros); they need the mcap packages, not ROS."""
+#: entry-point group through which other packages add ``foldwing`` sub-commands: each
+#: entry ``NAME = module:function`` runs ``foldwing NAME ARGS...`` as ``function(ARGS)``
+#: and returns its exit status (the ROS package registers ``replay`` and ``mcap``, setup.py).
+PLUGIN_GROUP = "foldwing.commands"
+
+
+def plugin_commands() -> dict:
+    """Name → entry point of every sub-command registered in :data:`PLUGIN_GROUP`
+    (installed packages only; the core names none of them)."""
+    from importlib.metadata import entry_points
+    return {ep.name: ep for ep in entry_points(group=PLUGIN_GROUP) if ep.name not in COMMANDS}
+
+
+def _run_plugin(ep, argv) -> int:
     try:
-        from foldwing_ros import mcap_tools
+        run = ep.load()
     except ImportError as exc:
-        print(f"foldwing: error: `foldwing {argv[0]}` needs foldwing_ros with the mcap "
-              f"packages (pip install mcap mcap-ros2-support): {exc}", file=sys.stderr)
+        print(f"foldwing: error: `foldwing {ep.name}` needs {ep.value.split(':')[0]} and its "
+              f"dependencies: {exc}", file=sys.stderr)
         return 2
-    if argv[0] == "replay":
-        return mcap_tools.replay_main(argv[1:])
-    tools = {"recover": mcap_tools.recover_main, "info": mcap_tools.info_main}
-    if len(argv) < 2 or argv[1] not in tools:
-        print("foldwing: error: usage: foldwing mcap {recover,info} FILE [options]",
-              file=sys.stderr)
-        return 2
-    return tools[argv[1]](argv[2:])
+    return run(argv)
 
 
 def main(argv=None) -> int:
@@ -866,11 +874,13 @@ def main(argv=None) -> int:
 
 def _main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv and argv[0] in ("mcap", "replay"):
-        return _session_tools(argv)
     if argv and argv[0] == "study":                  # design studies: study_cli.py
         from .study_cli import main as study_main
         return study_main(argv[1:])
+    if argv and argv[0] not in COMMANDS and not argv[0].startswith("-"):
+        ep = plugin_commands().get(argv[0])
+        if ep is not None:
+            return _run_plugin(ep, argv[1:])
     args = build_parser().parse_args(argv)
     with warnings.catch_warnings():
         # The core evaluates log F where F can be exactly 0 (log 0 = -inf is then the

@@ -56,10 +56,37 @@ def flutter_boundary(wing: Wing, aero: str, fold_angles, u_max: float = 100.0,
     the boundary is the same, the per-angle results stop at the first flutter
     onset (faster: nothing beyond it is tracked).  ``time_budget`` (s)
     bounds each angle's flutter() call.
+
+    Parameters
+    ----------
+    wing : Wing
+        Its own fold angle is replaced by each of ``fold_angles``.
+    aero : {"steady", "quasi_steady", "unsteady"} or AeroModel
+    fold_angles : array_like of float
+        ψ, rad, in [0, π/2].
+    u_max, n_modes, du : see :func:`~foldwing_core.flutter`.
+    processes : int or None
+        Worker processes (1: this process).
+    first_only : bool
+    time_budget : float, optional
+
+    Returns
+    -------
+    FlutterBoundary
+        Speed (m/s), frequency (Hz), mode and kind per fold angle.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from foldwing_core import presets, flutter_boundary
+    >>> fb = flutter_boundary(presets.duke(), "unsteady", np.radians([0, 30]),
+    ...                       u_max=40.0, n_modes=3, du=2.0)
+    >>> fb.speed.round(3), fb.kind
+    (array([29.326, 24.78 ]), ('flutter', 'flutter'))
     """
     # every argument checked here, before a worker starts: not once per angle in the pool
     check_wing(wing)
-    check_model(aero)
+    name = check_model(aero).name
     psis = grid("fold_angles", fold_angles, 0.0, math.pi / 2, "rad")
     n_modes = _check_n(n_modes, "n_modes")
     check_grid(u_max, du)
@@ -82,7 +109,7 @@ def flutter_boundary(wing: Wing, aero: str, fold_angles, u_max: float = 100.0,
     else:
         res = [_one(j) for j in jobs]
     return FlutterBoundary(
-        aero, psis,
+        name, psis,
         np.array([r.speed for r in res]),
         np.array([r.frequency for r in res]),
         np.array([r.mode if r.mode is not None else -1 for r in res]),

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .aero import check_model
+from .aero import STEADY, check_model
 from .boundary import characteristic, characteristic_tm
 from .brent import brentq
 from .budget import budgeted
@@ -35,7 +35,7 @@ from .params import MAX_POINTS, MAX_SPEED, Wing, check_wing, integer, real
 from .solve import _check_n, _newton, quiet
 from .threads import one_blas_thread
 
-__all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed"]
+__all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed", "stability"]
 
 #: |Re η| ≤ NEUTRAL·|η| counts as neutral (the steady model's roots are on the
 #: axis to ~1e-15 relative; genuine growth rates near onset are ≥ 1e-4 relative).
@@ -96,13 +96,37 @@ class FlutterResult:
     aero: str = ""
 
 
-def _state(eta, aero):
-    """+1 unstable, -1 stable, 0 neutral per eigenvalue.
+def stability(eta, aero) -> np.ndarray:
+    """+1 unstable, -1 stable, 0 neutral per eigenvalue η (rad/s) of model ``aero``.
 
-    The steady model's F is a function of η², so its roots come in pairs ±η̄:
-    a root off the imaginary axis on either side means a growing pair.
+    Neutral is |growth| ≤ NEUTRAL·|η|, the growth being Re η — or |Re η| for an
+    undamped model (the steady one): its F is a function of η², so its roots
+    come in pairs ±η̄ and a root off the imaginary axis on either side means a
+    growing pair (:meth:`~foldwing_core.aero.AeroModel.growth`).
+
+    Parameters
+    ----------
+    eta : array_like of complex
+        Eigenvalues, rad/s.
+    aero : str or AeroModel
+
+    Returns
+    -------
+    ndarray of int
+        Shaped like ``eta``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from foldwing_core.flutter import stability
+    >>> eta = np.array([-1 + 10j, 1e-12 + 10j, 1 + 10j])
+    >>> stability(eta, "unsteady").tolist()
+    [-1, 0, 1]
+    >>> stability(eta, "steady").tolist()
+    [1, 0, 1]
     """
-    re = np.abs(eta.real) if aero == "steady" else eta.real
+    eta = np.asarray(eta)
+    re = check_model(aero).growth(eta)
     tol = NEUTRAL * np.abs(eta)
     return np.where(re > tol, 1, np.where(re < -tol, -1, 0))
 
@@ -113,12 +137,40 @@ def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
 
     F(0; U) is smooth in U; a scan of ``n_scan`` speeds brackets its first sign
     change (two static roots within u_max/n_scan of each other would hide).
+    The same for every aero model (at η = 0 they all have the steady loads).
+
+    Parameters
+    ----------
+    wing : Wing
+    u_max : float
+        Highest speed searched, m/s.
+    n_scan : int
+        Scan intervals on [0, u_max].
+
+    Returns
+    -------
+    float
+        U_D, m/s, or nan if there is none up to ``u_max``.
+
+    Examples
+    --------
+    The unfolded Goland wing against the closed form of torsional divergence,
+    q_D = GJ π² / (4 L² · e · 2π c) with e = c (1/4 + a/2):
+
+    >>> import math
+    >>> from foldwing_core import presets, divergence_speed
+    >>> w = presets.goland()
+    >>> q = w.GJ * math.pi ** 2 / (4 * w.span ** 2 * w.c * (0.25 + w.a / 2) * 2 * math.pi * w.c)
+    >>> U_D = divergence_speed(w, 300.0)
+    >>> print(f"{U_D:.3f} m/s", abs(U_D / math.sqrt(2 * q / w.rho_inf) - 1) < 1e-10)
+    252.278 m/s True
     """
     check_wing(wing)
     u_max = real("u_max", u_max, 0.0, MAX_SPEED, low_in=False, unit="m/s")
     n_scan = integer("n_scan", n_scan, 1, MAX_POINTS)
     us = np.linspace(0.0, u_max, n_scan + 1)
-    f = characteristic_tm(wing, "steady", 0.0, us)          # every speed in one call
+    # at η = 0 every model has the steady loads (D(0) = 1): one F for all of them
+    f = characteristic_tm(wing, STEADY, 0.0, us)            # every speed in one call
     s = np.cos(f.imag)
     idx = np.nonzero(np.sign(s[:-1]) * np.sign(s[1:]) < 0)[0]
     if len(idx) == 0:
@@ -126,7 +178,7 @@ def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
     i = idx[0]
 
     def g(u):
-        v = characteristic_tm(wing, "steady", 0.0, u)[0]
+        v = characteristic_tm(wing, STEADY, 0.0, u)[0]
         return math.cos(v.imag) * math.exp(max(min(v.real - f[i].real, 600), -600))
     return brentq(g, us[i], us[i + 1], xtol=1e-12 * us[i + 1], rtol=1e-14)
 
@@ -135,14 +187,14 @@ def _is_real(e) -> bool:
     return bool(abs(e.imag) <= NEUTRAL * abs(e))
 
 
-def _axis_extremum(wing, U, w0, ref):
+def _axis_extremum(wing, model, U, w0, ref):
     """Stationary point ω* (rad/s) near ``w0`` of g(ω) = F(iω; U)·e^{-ref},
-    real on the axis for the steady model, and g(ω*).  Newton on g' with
+    real on the axis for an undamped ``model``, and g(ω*).  Newton on g' with
     central differences; returns (ω*, g(ω*), converged)."""
     w = w0
     for _ in range(30):
         d = 1e-4 * w
-        f = characteristic(wing, "steady", 1j * np.array([w - d, w, w + d]), U)
+        f = characteristic(wing, model, 1j * np.array([w - d, w, w + d]), U)
         g = np.cos(f.imag) * np.exp(np.clip(f.real - ref, -700, 700))
         g1 = (g[2] - g[0]) / (2 * d)
         g2 = (g[2] - 2 * g[1] + g[0]) / (d * d)
@@ -173,8 +225,8 @@ def _axis_start(e, row):
     return 0.5 * (e.imag + min(axis, key=lambda w: abs(w - e.imag)))
 
 
-def _coalescence(wing, Ua, ea, Ub, eb, row_a, row_b):
-    """Steady model: the speed in (Ua, Ub) where two imaginary-axis roots meet
+def _coalescence(wing, model, Ua, ea, Ub, eb, row_a, row_b):
+    """Undamped (steady) ``model``: the speed in (Ua, Ub) where two imaginary-axis roots meet
     (flutter onset, or its end when they part again), to RTOL.  ``row_a``,
     ``row_b``: every tracked η at Ua and Ub (the partner is among them).
 
@@ -189,12 +241,12 @@ def _coalescence(wing, Ua, ea, Ub, eb, row_a, row_b):
     wa, wb = _axis_start(ea, row_a), _axis_start(eb, row_b)
     if not (wa > 0 and wb > 0):
         return None
-    ref = characteristic(wing, "steady", np.array([1j * wb]), Ua)[0].real
+    ref = characteristic(wing, model, np.array([1j * wb]), Ua)[0].real
     found = {}
 
     def h(U):
         w0 = wa + (U - Ua) / (Ub - Ua) * (wb - wa)
-        w, g, c = _axis_extremum(wing, U, w0, ref)
+        w, g, c = _axis_extremum(wing, model, U, w0, ref)
         found[U] = (w, c)
         return g
     ha, hb = h(Ua), h(Ub)
@@ -218,23 +270,24 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float, rows
             off = abs(eb.real - ea.real) + 1e-3 * abs(eb)
             starts += [complex(off, start.imag), complex(-off, start.imag)]
         # every start in one vectorised Newton; prefer a converged unstable root
-        sq = aero == "steady"           # Newton on s = η², as the tracker (loci.py)
+        sq = model.undamped             # Newton on s = η², as the tracker (loci.py)
         z0 = np.array(starts) ** 2 if sq else np.array(starts)
         z, conv, *_ = _newton(wing, aero, U, z0, atol=atol * (abs(ea) + abs(eb)) if sq else atol,
                               squared=sq)
         es = _upper(z, sq)
-        unstable = _state(es, aero) == 1
+        unstable = stability(es, aero) == 1
         for pick in (conv & unstable, conv, np.ones(len(es), bool)):
             if pick.any():
                 j = int(np.argmax(pick))
                 return es[j], bool(conv[j])
 
+    model = check_model(aero)
     static = _is_real(ea) or _is_real(eb)
-    if aero == "steady" and not static and rows:
-        hit = _coalescence(wing, Ua, ea, Ub, eb, *rows)
+    if model.undamped and not static and rows:
+        hit = _coalescence(wing, model, Ua, ea, Ub, eb, *rows)
         if hit is not None:
             return hit
-    if static or aero == "steady":
+    if static or model.undamped:
         # a real root through η = 0 (steady: s through 0, also where the pair
         # came down to the real axis within the step): exact where F(0; U) = 0
         U = _static_root(wing, Ua, Ub)
@@ -242,7 +295,7 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float, rows
             return U, 0j, True
     lo, hi = Ua, Ub
     clean = (ea.real < 0) if rising else (ea.real > 0)       # Brent needs only the sign
-    if clean and aero != "steady":
+    if clean and not model.undamped:
         try:
             U = brentq(lambda u: eta_at(u)[0].real, lo, hi, xtol=RTOL * 0.1 * hi, rtol=1e-12)
             e, c = eta_at(U)
@@ -252,7 +305,7 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float, rows
     while hi - lo > RTOL * 0.1 * hi:
         mid = 0.5 * (lo + hi)
         e, _ = eta_at(mid, starts_extra=True)
-        if (_state(np.array([e]), aero)[0] == 1) == rising:
+        if (stability(np.array([e]), aero)[0] == 1) == rising:
             hi = mid
         else:
             lo = mid
@@ -292,9 +345,37 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
     divergence speed is still searched up to ``u_max``.  The flutter result
     is the same as without it.  ``time_budget`` (s) bounds the whole call,
     as for :func:`~foldwing_core.solve.eigenvalues`.
+
+    Parameters
+    ----------
+    wing : Wing
+    aero : {"steady", "quasi_steady", "unsteady"} or AeroModel
+    u_max : float
+        Highest speed searched, m/s, > 0.
+    n_modes : int
+        Modes tracked, 1–60.
+    du : float, optional
+        Grid spacing, m/s, in (0, u_max] (default u_max/100).
+    first_only : bool
+        Stop tracking at the first flutter onset.
+    time_budget : float, optional
+        Seconds for the whole call.
+
+    Returns
+    -------
+    FlutterResult
+        ``kind`` "flutter", "divergence" or "none"; ``speed`` m/s, ``frequency`` Hz.
+
+    Examples
+    --------
+    >>> import math
+    >>> from foldwing_core import presets, flutter
+    >>> r = flutter(presets.duke(math.radians(30)), "unsteady", u_max=40.0, n_modes=3, du=2.0)
+    >>> r.kind, round(r.speed, 3), round(r.frequency, 3), r.mode
+    ('flutter', 24.78, 18.492, 1)
     """
     check_wing(wing)
-    check_model(aero)
+    model = check_model(aero)
     n_modes = _check_n(n_modes, "n_modes")
     u_max, du = check_grid(u_max, du)
     speeds = np.linspace(0.0, u_max, int(math.ceil(u_max / du)) + 1)
@@ -303,7 +384,7 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
         # an oscillatory mode just turned unstable (not one unstable from 0+)
         if len(rows) < 3:
             return False
-        now, before = _state(rows[-1], aero), _state(rows[-2], aero)
+        now, before = stability(rows[-1], aero), stability(rows[-2], aero)
         return bool(np.any((now == 1) & (before != 1)
                            & (rows[-1].imag > NEUTRAL * np.abs(rows[-1]))))
     lc = loci(wing, aero, speeds, n_modes, stop=onset_seen if first_only else None)
@@ -329,7 +410,7 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
         return memo[key]
 
     for k in range(n_modes):
-        st = _state(eta[:, k], aero)
+        st = stability(eta[:, k], aero)
         st[np.isnan(eta[:, k])] = -1       # exited into the branch cut: a stable static root
         onset = None
         if st[1] == 1:
@@ -338,10 +419,11 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
             # else its onset lies below the first grid speed (so the result
             # does not depend on the grid, i.e. on u_max)
             U0 = 1e-3 * speeds[1]
-            z, c0, *_ = _newton(wing, aero, U0, eta[:1, k] ** 2 if aero == "steady"
-                                else eta[:1, k], atol=atol, squared=aero == "steady")
-            e0 = _upper(z, aero == "steady")
-            if _state(e0, aero)[0] == 1 or not c0[0]:
+            sq = model.undamped
+            z, c0, *_ = _newton(wing, aero, U0, eta[:1, k] ** 2 if sq else eta[:1, k],
+                                atol=atol, squared=sq)
+            e0 = _upper(z, sq)
+            if stability(e0, aero)[0] == 1 or not c0[0]:
                 from_zero.append(k)
                 onset = (0.0, eta[0, k])
             else:
@@ -383,7 +465,7 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
     U_F = flutter_ivs[0].onset if flutter_ivs else float("nan")
     flag = "ok" if ok else "some eigenvalues did not converge; see loci.converged"
     common = dict(flutter_speed=U_F, divergence_speed=U_D, intervals=intervals,
-                  unstable_from_zero=from_zero, converged=ok, flag=flag, loci=lc, aero=aero)
+                  unstable_from_zero=from_zero, converged=ok, flag=flag, loci=lc, aero=model.name)
     if flutter_ivs and not (U_D < U_F):
         iv = flutter_ivs[0]
         # the root the crossing was refined on (at a steady coalescence the double

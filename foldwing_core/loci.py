@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .aero import check_model
+from .aero import STEADY, AeroModel, check_model
 from .boundary import characteristic_tm
 from .brent import brentq
 from .budget import SolverTimeout, budgeted
@@ -90,13 +90,13 @@ def _upper(z, squared):
 
 def _static_root(wing, Ua, Ub):
     """U in (Ua, Ub] with F(0; U) = 0 (a real root through η = 0), or None.
-    F(0; U) is the same for all three models (model.md §7)."""
-    f = characteristic_tm(wing, "steady", 0.0, np.array([Ua, Ub]))
+    F(0; U) is the same for every model, the steady one's (model.md §7)."""
+    f = characteristic_tm(wing, STEADY, 0.0, np.array([Ua, Ub]))
     if np.cos(f[0].imag) * np.cos(f[1].imag) >= 0:
         return None
 
     def g(u):
-        v = characteristic_tm(wing, "steady", 0.0, u)[0]
+        v = characteristic_tm(wing, STEADY, 0.0, u)[0]
         return math.cos(v.imag) * math.exp(max(min(v.real - f[0].real, 600.0), -600.0))
     return brentq(g, Ua, Ub, xtol=1e-12 * Ub, rtol=1e-14)
 
@@ -113,7 +113,7 @@ class Tracker:
     the branch cut of D (no longer a root of F) to the speed it did so.
     """
     wing: Wing
-    aero: str
+    aero: AeroModel
     U: float
     z: np.ndarray
     sig: list
@@ -130,7 +130,7 @@ class Tracker:
 
     @property
     def squared(self) -> bool:
-        return self.aero == "steady"
+        return check_model(self.aero).undamped
 
     @property
     def eta(self) -> np.ndarray:
@@ -142,10 +142,11 @@ class Tracker:
 
     @classmethod
     def from_still_air(cls, wing: Wing, aero: str, n: int) -> "Tracker":
+        aero = check_model(aero)
         omega = still_air_roots(wing, aero, n)
         eta = 1j * omega
         sig = list(end_states(wing, aero, 0.0, eta)[0])
-        z = -(omega ** 2) + 0j if aero == "steady" else eta
+        z = -(omega ** 2) + 0j if aero.undamped else eta
         return cls(wing, aero, 0.0, z, sig, converged=np.ones(n, bool),
                    z0_scale=float(abs(z[0])))
 
@@ -264,7 +265,7 @@ class Tracker:
         mode predicted past η = 0 in this step exits where F(0; U) = 0, if it
         changes sign in the step: recorded at that exact speed.  Returns the
         modes that exited."""
-        if self.aero != "unsteady":
+        if not check_model(self.aero).cut_on_negative_real:
             return []
         out = []
         for k in range(len(pred)):
@@ -364,9 +365,41 @@ def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = 
     called with the rows tracked so far (i+1, n_modes); when it returns True
     tracking ends and the loci end at that speed.  ``time_budget`` (s) as
     for :func:`~foldwing_core.solve.eigenvalues`.
+
+    Parameters
+    ----------
+    wing : Wing
+    aero : {"steady", "quasi_steady", "unsteady"} or AeroModel
+    speeds : array_like of float
+        U∞, m/s, ascending, ≥ 0.
+    n_modes : int
+        Modes tracked, the lowest still-air ones, 1–60.
+    h_max : float, optional
+        Largest continuation step, m/s.
+    stop : callable, optional
+        ``stop(eta) -> bool`` on the rows so far.
+    time_budget : float, optional
+        Seconds (see :func:`~foldwing_core.solve.eigenvalues`).
+
+    Returns
+    -------
+    Loci
+        ``eta[i, k]`` of mode k at ``speeds[i]``; ``aero`` is the model's name.
+
+    Examples
+    --------
+    >>> import math
+    >>> from foldwing_core import presets, loci
+    >>> lc = loci(presets.duke(math.radians(30)), "unsteady", [0.0, 10.0, 20.0], n_modes=2)
+    >>> lc.frequency.round(3)           # Hz; in vacuo 5.138, 23.323 (air adds mass)
+    array([[ 5.038, 23.288],
+           [ 5.288, 22.775],
+           [ 5.81 , 20.584]])
+    >>> lc.eta[:, 0].real.round(3)      # 1/s: the first mode's damping grows
+    array([  0.   ,  -8.871, -34.229])
     """
     check_wing(wing)
-    check_model(aero)
+    name = check_model(aero).name
     n_modes = _check_n(n_modes, "n_modes")
     speeds = grid("speeds", speeds, 0.0, MAX_SPEED, "m/s")
     if len(speeds) == 0 or np.any(np.diff(speeds) < 0):
@@ -391,4 +424,4 @@ def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = 
         if stop is not None and stop(out[:i + 1]):
             speeds, out, conv = speeds[:i + 1], out[:i + 1], conv[:i + 1]
             break
-    return Loci(aero, speeds, out, conv, tr.steps, tr.halvings, dict(tr.exits))
+    return Loci(name, speeds, out, conv, tr.steps, tr.halvings, dict(tr.exits))

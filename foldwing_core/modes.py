@@ -101,6 +101,34 @@ def mode_shape(wing: Wing, aero: str, speed: float, eta: complex, y=None, n_poin
 
     ``y`` may be a pair (y1, y2) of arrays of stations (m) on the two segments;
     by default ``n_points`` (2 to MAX_POINTS) equally spaced stations on each.
+
+    Parameters
+    ----------
+    wing : Wing
+    aero : {"steady", "quasi_steady", "unsteady"} or AeroModel
+    speed : float
+        U∞, m/s.
+    eta : complex
+        An eigenvalue at ``speed`` (rad/s), e.g. from :func:`~foldwing_core.eigenvalues`.
+    y : (array_like, array_like), optional
+        Stations on the inboard and outboard segment, m from each segment's root.
+    n_points : int
+        Stations per segment when ``y`` is not given.
+
+    Returns
+    -------
+    ModeShape
+        h (m) and φ (rad) on both segments; ``epsilon`` ≈ 1e-12 or less for a true mode.
+
+    Examples
+    --------
+    >>> import math
+    >>> from foldwing_core import presets, eigenvalues, mode_shape
+    >>> wing = presets.duke(math.radians(30))
+    >>> eta = eigenvalues(wing, "unsteady", 20.0, n=1)[0]
+    >>> ms = mode_shape(wing, "unsteady", 20.0, eta)
+    >>> bool(ms.epsilon < 1e-12), round(ms.bending_fraction, 2), ms.h1.shape
+    (True, 0.87, (101,))
     """
     check_wing(wing)
     check_model(aero)

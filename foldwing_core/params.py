@@ -255,6 +255,41 @@ def from_plate(*, c: float, w: float, E: float, G: float, rho: float, x_P: float
     ``lambda_P`` kg/m sits ``x_P`` m aft of it.  Then (docs/model.md §1)
     m = ρwc + λ_P, S_y = λ_P x_P, I_y = ρwc³/12 + λ_P x_P²,
     EI = E c w³/12, GJ = G c w³/3 (thin-plate limit of J).
+
+    Parameters
+    ----------
+    c, w : float
+        Chord and thickness, m.
+    E, G : float
+        Young's and shear moduli, Pa.
+    rho : float
+        Plate density, kg/m³.
+    x_P : float
+        Line mass position aft of the elastic axis, m.
+    lambda_P : float
+        Line mass density, kg/m (≥ 0).
+    l1, l2 : float
+        Inboard and outboard segment lengths, m.
+    k : float
+        Hinge spring stiffness, N·m/rad (inf: rigid).
+    psi : float
+        Fold angle ψ, rad.
+    rho_inf : float
+        Air density, kg/m³.
+
+    Returns
+    -------
+    Wing
+
+    Examples
+    --------
+    >>> from foldwing_core import from_plate, presets
+    >>> wing = from_plate(c=0.08, w=6.35e-4, E=7e10, G=2.5e10, rho=2700.0, x_P=0.02,
+    ...                   lambda_P=0.015, l1=0.1, l2=0.17, k=0.55)
+    >>> round(wing.m, 4), round(wing.EI, 4)       # kg/m, N·m²
+    (0.1522, 0.1195)
+    >>> wing == presets.duke()                    # the paper's test case (Table 3)
+    True
     """
     units = dict(c="m", w="m", E="Pa", G="Pa", rho="kg/m³")
     c, w, E, G, rho = (real(name, v, 0.0, math.inf, False, False, units[name])

@@ -55,7 +55,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .aero import check_model
+from .aero import STEADY, check_model
 from .boundary import characteristic, characteristic_tm
 from .budget import budgeted
 from .flutter import FlutterResult, flutter
@@ -235,7 +235,8 @@ def _divergence(wing, params, U_D):
         return {p: float("nan") for p in params}
 
     def F(w, us):
-        f = characteristic_tm(w, "steady", 0.0, np.asarray(us, float))
+        # at η = 0 every model has the steady loads (flutter.divergence_speed)
+        f = characteristic_tm(w, STEADY, 0.0, np.asarray(us, float))
         return f
     Us, wts = _speed_stencil(U_D)
     fu = F(wing, Us)
@@ -265,7 +266,7 @@ def flutter_sensitivity(wing: Wing, aero: str, params, *, u_max: float = 100.0,
     Parameters
     ----------
     wing : Wing
-    aero : {"steady", "quasi_steady", "unsteady"}
+    aero : {"steady", "quasi_steady", "unsteady"} or AeroModel
     params : str or sequence of str
         Wing fields: c, l1, l2, m, S_y, I_y, EI, GJ, a, k (finite), psi (the fold
         angle, rad), rho_inf.
@@ -280,17 +281,17 @@ def flutter_sensitivity(wing: Wing, aero: str, params, *, u_max: float = 100.0,
         unstable from U = 0+, a non-transversal crossing, four roots meeting)
         the flutter derivatives are nan and ``note`` says why.
     """
-    check_model(aero)
+    model = check_model(aero)
     params = _check_params(wing, params)
-    if result is not None and result.aero and result.aero != aero:
-        raise ValueError(f"result is of aero = {result.aero!r}, not {aero!r}")
+    if result is not None and result.aero not in ("", model.name):
+        raise ValueError(f"result is of aero = {result.aero!r}, not {model.name!r}")
     res = result if result is not None else flutter(wing, aero, u_max=u_max, n_modes=n_modes,
                                                     first_only=True)
     nan = {p: float("nan") for p in params}
     ddiv = _divergence(wing, params, res.divergence_speed)
 
     def none(note, steps=0):
-        return FlutterSensitivity(aero, "none", float("nan"), float("nan"), None, params,
+        return FlutterSensitivity(model.name, "none", float("nan"), float("nan"), None, params,
                                   dict(nan), dict(nan), res.divergence_speed, ddiv, note,
                                   steps, res)
     point = _flutter_point(res)
@@ -299,7 +300,7 @@ def flutter_sensitivity(wing: Wing, aero: str, params, *, u_max: float = 100.0,
                else "no flutter below u_max")
         return none(f"no flutter point: {why}")
     U, omega, mode = point
-    coalescence = aero == "steady"
+    coalescence = model.undamped          # steady: the flutter point is a double root
     try:
         omega, U, J, c, steps = _polish(wing, aero, omega, U, coalescence)
     except np.linalg.LinAlgError as exc:
@@ -322,5 +323,5 @@ def flutter_sensitivity(wing: Wing, aero: str, params, *, u_max: float = 100.0,
         d_omega, d_U = np.linalg.solve(J, -rhs)
         dU[p], dW[p] = float(d_U), float(d_omega / (2 * math.pi))
     kind = "coalescence" if coalescence else "crossing"
-    return FlutterSensitivity(aero, kind, float(U), float(omega / (2 * math.pi)), mode, params,
-                              dU, dW, res.divergence_speed, ddiv, "", steps, res)
+    return FlutterSensitivity(model.name, kind, float(U), float(omega / (2 * math.pi)), mode,
+                              params, dU, dW, res.divergence_speed, ddiv, "", steps, res)

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import budget
-from .aero import check_model
+from .aero import STEADY, AeroModel, check_model
 from .budget import SolverError, SolverTimeout, budgeted
 from .boundary import boundary_matrix, characteristic, characteristic_and_basis
 from .brent import brentq
@@ -65,7 +65,34 @@ def _check_speed(U, name: str = "speed") -> float:
 
 @one_blas_thread
 def residual(wing: Wing, aero: str, U: float, eta) -> np.ndarray:
-    """σ_min/σ_max of the scaled boundary matrix at ``eta`` (0 at an exact root)."""
+    """σ_min/σ_max of the scaled boundary matrix at ``eta`` (0 at an exact root).
+
+    Parameters
+    ----------
+    wing : Wing
+    aero : str or AeroModel
+        One of :data:`~foldwing_core.aero.MODELS`, or the model object.
+    U : float
+        U∞, m/s.
+    eta : complex or array_like of complex
+        Trial eigenvalues η, rad/s.
+
+    Returns
+    -------
+    ndarray of float
+        One ratio per η: round-off (~1e-16) at a root, O(1) far from one.
+
+    Examples
+    --------
+    >>> import math
+    >>> from foldwing_core import presets, eigenvalues, residual
+    >>> wing = presets.duke(math.radians(30))
+    >>> eta = eigenvalues(wing, "unsteady", 20.0, n=2)
+    >>> bool(residual(wing, "unsteady", 20.0, eta).max() < 1e-12)
+    True
+    >>> bool(residual(wing, "unsteady", 20.0, eta * 1.01).min() > 1e-6)
+    True
+    """
     check_wing(wing)
     check_model(aero)
     U = _check_speed(U, "U")
@@ -236,7 +263,7 @@ def real_axis_roots(wing: Wing, aero: str, U: float, x_min: float, x_max: float,
                     n_scan: int = 2000) -> np.ndarray:
     """Real roots η ∈ [x_min, x_max] (F is real there for real wings; the
     unsteady model is restricted to η > 0, off its branch cut)."""
-    if aero == "unsteady":
+    if check_model(aero).cut_on_negative_real:
         x_min = max(x_min, 1e-9 * x_max)
     xs = np.linspace(x_min, x_max, n_scan)
     xs = xs[xs != 0.0]
@@ -262,12 +289,11 @@ def still_air_roots(wing: Wing, aero: str, n: int) -> np.ndarray:
     resolves close pairs) takes over.  Cached per (wing, model, n): the
     steady and quasi-steady loads vanish at U = 0, so they share one entry.
     """
-    key = "unsteady" if aero == "unsteady" else "steady"
-    return _still_air(wing, key, n).copy()
+    return _still_air(wing, check_model(aero).still_air_model, n).copy()
 
 
 @functools.lru_cache(maxsize=128)
-def _still_air(wing: Wing, aero: str, n: int) -> np.ndarray:
+def _still_air(wing: Wing, aero: AeroModel, n: int) -> np.ndarray:
     omega_max = 2.0 * _uniform_cantilever_guess(wing, n)
     for _ in range(12):
         w = imaginary_axis_roots(wing, aero, omega_max, n_scan=800, omega_min=1e-3 * omega_max)
@@ -294,10 +320,31 @@ def _still_air(wing: Wing, aero: str, n: int) -> np.ndarray:
 @quiet
 def natural_frequencies(wing: Wing, n: int = 6) -> np.ndarray:
     """The first ``n`` natural frequencies in vacuo (Hz): structure only, no air.
-    ``time_budget`` (s) as for :func:`eigenvalues`."""
+
+    Parameters
+    ----------
+    wing : Wing
+        Its air density is ignored (set to 0).
+    n : int
+        Number of frequencies, 1–60.
+    time_budget : float, optional
+        Seconds, as for :func:`eigenvalues`.
+
+    Returns
+    -------
+    ndarray of float
+        Hz, ascending.
+
+    Examples
+    --------
+    >>> import math
+    >>> from foldwing_core import presets, natural_frequencies
+    >>> natural_frequencies(presets.duke(math.radians(30)), n=3)
+    array([ 5.1382915 , 23.32333813, 29.67209435])
+    """
     check_wing(wing)
     n = _check_n(n)
-    return still_air_roots(wing.replace(rho_inf=0.0), "steady", n) / (2 * math.pi)
+    return still_air_roots(wing.replace(rho_inf=0.0), STEADY, n) / (2 * math.pi)
 
 
 def _check_n(n, name: str = "n") -> int:
@@ -524,7 +571,7 @@ def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
     Parameters
     ----------
     wing : Wing
-    aero : {"steady", "quasi_steady", "unsteady"}
+    aero : {"steady", "quasi_steady", "unsteady"} or AeroModel
     speed : float
         U∞, m/s, ≥ 0.
     n : int
@@ -541,9 +588,16 @@ def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
     Returns
     -------
     ndarray of complex, Im η ≥ 0, sorted by Im η (then Re η).
+
+    Examples
+    --------
+    >>> import math
+    >>> from foldwing_core import presets, eigenvalues
+    >>> eigenvalues(presets.duke(math.radians(30)), "unsteady", 20.0, n=2)
+    array([-34.22917045 +36.50513406j,  -2.71914106+129.3356989j ])
     """
     check_wing(wing)
-    check_model(aero)
+    model = check_model(aero)
     U = _check_speed(speed)
     n = _check_n(n)
     if not isinstance(method, str) or method not in ("argument", "grid"):
@@ -559,7 +613,7 @@ def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
             # axis is neither in the default box nor on the axis the scan searches
             res = box_roots(wing, aero, U, (box[0], box[1], 1e-9 * box[3], box[3]))
             found = [r.eta for r in res.roots]
-        lo = -box[1] if aero != "unsteady" else 0.0
+        lo = 0.0 if model.cut_on_negative_real else -box[1]
         found += [complex(x, 0.0) for x in real_axis_roots(wing, aero, U, lo, box[1])]
         if len(found) >= n:
             break

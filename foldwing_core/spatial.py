@@ -16,7 +16,7 @@ import functools
 
 import numpy as np
 
-from .aero import MODELS, load_coefficients, load_polynomials, theodorsen
+from .aero import check_model, load_coefficients, load_polynomials, theodorsen
 from .params import Wing
 
 __all__ = ["gammas", "gammas_direct", "spatial_roots", "end_state_matrix", "end_states_t",
@@ -32,12 +32,13 @@ def gammas(wing: Wing, aero: str, eta, U: float):
     :func:`~foldwing_core.aero.load_coefficients`, that the tests compare with.
     ``U`` may be an array for the steady model (broadcast against ``eta``).
     """
-    if np.ndim(U) or aero not in MODELS:
-        return gammas_direct(wing, aero, eta, U)
+    model = check_model(aero)
+    if np.ndim(U):
+        return gammas_direct(wing, model, eta, U)
     eta = np.asarray(eta, dtype=complex)
-    G = _gamma_polynomials(wing, aero, float(U))
+    G = _gamma_polynomials(wing, model, float(U))
     e = eta.ravel()
-    if aero == "unsteady" and U > 0:
+    if model.theodorsen and U > 0:
         with np.errstate(over="ignore", invalid="ignore"):     # U → 0: η̄ → ∞ is handled
             D = theodorsen(e * (wing.c / (2.0 * U)))
         g = G @ np.array([np.ones_like(e), e, e * e, D, D * e])
@@ -47,7 +48,7 @@ def gammas(wing: Wing, aero: str, eta, U: float):
 
 
 @functools.lru_cache(maxsize=64)
-def _gamma_polynomials(wing: Wing, aero: str, U: float) -> np.ndarray:
+def _gamma_polynomials(wing: Wing, aero, U: float) -> np.ndarray:
     """G (4, 5): γ_i = G[i] @ [1, η, η², D, Dη] (Eq. M19 with the loads of aero.py).
     Cached: a continuation step evaluates F a few times at one speed."""
     P = load_polynomials(aero, U, wing.c, wing.a, wing.rho_inf)

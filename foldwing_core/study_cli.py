@@ -225,7 +225,7 @@ def main(argv) -> int:
             return 2
         except ImportError as exc:
             print(f"foldwing: error: foldwing study needs dask[distributed], pyarrow and "
-                  f"pandas (pip install 'foldwing_ros[study]'): {exc}", file=sys.stderr)
+                  f"pandas (the package's [study] extra): {exc}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:
             out = getattr(args, "out", "")

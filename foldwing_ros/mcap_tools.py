@@ -51,7 +51,8 @@ from typing import Iterator, Optional
 import numpy as np
 
 __all__ = ["recover", "RecoverResult", "BeingWrittenError", "being_written", "read_session",
-           "replay", "ReplayReport", "main", "recover_main", "replay_main", "is_complete"]
+           "replay", "ReplayReport", "main", "mcap_main", "recover_main", "replay_main",
+           "is_complete"]
 
 MAGIC = b"\x89MCAP0\r\n"
 #: ``recover`` of a file that is still being written, in place (sysexits EX_TEMPFAIL)
@@ -756,6 +757,17 @@ def info_main(argv=None) -> int:
     for e in errs:
         print(f"  stopped: {e}")
     return 0
+
+
+def mcap_main(argv=None) -> int:
+    """``foldwing mcap recover|info FILE [options]`` (registered with the foldwing CLI
+    in setup.py's ``foldwing.commands`` entry points, as is ``foldwing replay``)."""
+    tools = {"recover": recover_main, "info": info_main}
+    if not argv or argv[0] not in tools:
+        print("foldwing: error: usage: foldwing mcap {recover,info} FILE [options]",
+              file=sys.stderr)
+        return 2
+    return tools[argv[0]](argv[1:])
 
 
 def main(argv=None) -> int:

@@ -62,7 +62,7 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 import foldwing_core
-from foldwing_core.aero import MODELS
+from foldwing_core import MODELS
 
 from . import topics as T
 from .envelope import (Envelope, EnvelopeBuild, ExactFlutter, ExactState, Grid,
