@@ -811,10 +811,10 @@ class _TopParser(_Parser):
 def build_parser() -> argparse.ArgumentParser:
     """The ``foldwing`` argument parser with every sub-command of :data:`COMMANDS`."""
     p = _TopParser(prog="foldwing",
-                description="Exact flutter eigenvalues of a two-segment folding wing "
-                            "(Liska & Dowell 2009). Fold angles in degrees; all else SI.",
-                epilog="Design studies (need dask, pyarrow): foldwing study run STUDY.yaml -o OUT, "
-                       "foldwing study plot OUT --x X --y Y -o PNG.")
+                   description="Exact flutter eigenvalues of a two-segment folding wing "
+                               "(Liska & Dowell 2009). Fold angles in degrees; all else SI.",
+                   epilog="Design studies (need dask, pyarrow): foldwing study run STUDY.yaml "
+                          "-o OUT, foldwing study plot OUT --x X --y Y -o PNG.")
     p.add_argument("--version", action="version", version=f"foldwing {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     common = _common()
