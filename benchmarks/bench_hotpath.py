@@ -48,7 +48,10 @@ def measure(n: int, gaps=(0.0, 0.01)) -> dict:
     try:
         t_end = time.monotonic() + 120
         while node.logic.envelope is None and time.monotonic() < t_end:
-            node._take_envelope()
+            with node._lock:
+                ready = node.envelopes.poll()
+                if ready is not None:
+                    node._envelope_ready(*ready)
             time.sleep(0.05)
         if node.logic.envelope is None:
             raise SystemExit("no envelope (run ./scripts/run once to fill the cache)")
@@ -73,8 +76,8 @@ def measure(n: int, gaps=(0.0, 0.01)) -> dict:
                 if gap:
                     time.sleep(gap)
                 t0 = time.perf_counter_ns()
-                node._on_fold(fold, info())
-                node._on_airspeed(air, info())
+                node.on_input["fold_angle"](fold, info())
+                node.on_input["airspeed"](air, info())
                 node.flush_inputs()
                 ts.append(time.perf_counter_ns() - t0)
             out["warm" if gap == 0 else "cold"] = [float(x) for x in

@@ -13,6 +13,7 @@ returns.  Invalid input is counted per kind and never used.
 """
 from __future__ import annotations
 
+import enum
 import functools
 import math
 import threading
@@ -22,8 +23,11 @@ from typing import Optional, Sequence
 import numpy as np
 
 from .envelope import NEUTRAL, Envelope, ExactFlutter, ExactState
+from .inputs import INPUTS
+from .parameters import Settings
 
 __all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "Settings", "InputState",
+           "EnvelopeState", "EnvelopeStatus",
            "Prediction", "Status", "MonitorLogic", "classify_fold_angle", "classify_airspeed",
            "INVALID_KINDS", "SequenceGaps", "snapshot", "restore", "Mailbox", "human"]
 
@@ -71,35 +75,40 @@ def classify_airspeed(x: float) -> Optional[str]:
     return None
 
 
-@dataclass
-class Settings:
-    """The thresholds (node parameters of the same names)."""
-    warn_speed_margin: float = 0.15
-    critical_speed_margin: float = 0.05
-    min_damping_ratio: float = 0.0
-    hysteresis: float = 0.02            # speed-margin units; ×0.1 for damping ratio
-    stale_timeout: float = 0.5          # s
-    exact_max_age: float = 2.0          # s: an exact result older than this is ignored
+class EnvelopeState(enum.Enum):
+    """Where the envelope stands (its value is the word in ``~/config`` and
+    ``/diagnostics``)."""
+    BUILDING = "building"        # no envelope yet: the first one is being loaded or built
+    REBUILDING = "rebuilding"    # one serves, flagged, while the requested one is built
+    READY = "ready"              # the requested one serves
+    FAILED = "error"             # the requested one failed
 
-    @property
-    def damping_band(self) -> float:
-        """Hysteresis of the damping criterion: 0.1·hysteresis above a positive
-        min_damping_ratio; none at ≤ 0 (ζ → 0 as U → 0, so a band above 0 would
-        hold the warning at low speed)."""
-        return 0.1 * self.hysteresis if self.min_damping_ratio > 0 else 0.0
 
-    def validate(self) -> None:
-        if not (0.0 < self.critical_speed_margin < 1.0):
-            raise ValueError(f"critical_speed_margin = {self.critical_speed_margin} out of (0, 1)")
-        if not (self.critical_speed_margin <= self.warn_speed_margin < 1.0):
-            raise ValueError(f"warn_speed_margin = {self.warn_speed_margin} must be in "
-                             f"[critical_speed_margin = {self.critical_speed_margin}, 1)")
-        if not (-1.0 <= self.min_damping_ratio < 1.0):
-            raise ValueError(f"min_damping_ratio = {self.min_damping_ratio} out of [-1, 1)")
-        if not (0.0 <= self.hysteresis < 0.5):
-            raise ValueError(f"hysteresis = {self.hysteresis} out of [0, 0.5)")
-        if not (0.0 < self.stale_timeout <= 3600):
-            raise ValueError(f"stale_timeout = {self.stale_timeout} out of (0, 3600] s")
+@dataclass(frozen=True)
+class EnvelopeStatus:
+    """The envelope's state, with the build's progress (``done`` of ``total`` fold
+    angles) or the failure's reason.  ``str()`` is its text in ``~/config`` and
+    ``/diagnostics`` (``building 12/46``, ``ready``, ``error: …``), which
+    :meth:`parse` reads back (replay)."""
+    state: EnvelopeState
+    done: int = 0
+    total: int = 0
+    error: str = ""
+
+    def __str__(self) -> str:
+        if self.state is EnvelopeState.FAILED:
+            return f"error: {self.error}"
+        if self.total and self.state in (EnvelopeState.BUILDING, EnvelopeState.REBUILDING):
+            return f"{self.state.value} {self.done}/{self.total}"
+        return self.state.value
+
+    @classmethod
+    def parse(cls, text: str) -> "EnvelopeStatus":
+        if text.startswith("error"):
+            return cls(EnvelopeState.FAILED, error=text.partition(": ")[2])
+        word, _, progress = text.partition(" ")
+        done, _, total = progress.partition("/")
+        return cls(EnvelopeState(word), int(done or 0), int(total or 0))
 
 
 @dataclass
@@ -323,13 +332,15 @@ class MonitorLogic:
         self.settings = settings or Settings()
         self.settings.validate()
         self.fold_joint = fold_joint
-        self.fold = InputState("fold_angle")
-        self.airspeed = InputState("airspeed")
-        self.command = InputState("fold_angle_command")
-        self.joints = InputState("joint_states")
+        #: one stream per input of the table (foldwing_ros.inputs), by name
+        self.inputs = {i.name: InputState(i.name) for i in INPUTS}
+        self.fold = self.inputs["fold_angle"]
+        self.airspeed = self.inputs["airspeed"]
+        self.command = self.inputs["fold_angle_command"]
+        self.joints = self.inputs["joint_states"]
         self.envelope: Optional[Envelope] = None
         self.envelope_label = ""               # what it was built for, in words
-        self.envelope_state = "building"       # building | ready | error: … | rebuilding
+        self.envelope_status = EnvelopeStatus(EnvelopeState.BUILDING)
         self.envelope_stale = False            # serving an envelope for other wing/model
         self.requested_key = ""                # key of the latest requested configuration
         self.requested_label = ""
@@ -343,13 +354,22 @@ class MonitorLogic:
         self.evaluations = 0
 
     # ---- configuration
-    def set_envelope(self, env: Optional[Envelope], state: str = "ready", stale: bool = False):
-        """Install ``env`` as requested and current (replay, tests); the node goes
-        through :meth:`request_envelope` and :meth:`install_envelope`."""
+    @property
+    def envelope_state(self) -> str:
+        """The envelope's state in words (``str`` of :attr:`envelope_status`)."""
+        return str(self.envelope_status)
+
+    def set_envelope(self, env: Optional[Envelope], status: Optional[EnvelopeStatus] = None,
+                     stale: bool = False):
+        """Install ``env`` as requested and current, with ``status`` (default ready, or
+        building without an envelope), for replay and tests; the node goes through
+        :meth:`request_envelope` and :meth:`install_envelope`."""
         old = self.envelope
         if (env is None) != (old is None) or (env is not None and env.key != old.key):
             self.exact = self.exact_flutter = None        # results of another envelope
-        self.envelope, self.envelope_state, self.envelope_stale = env, state, stale
+        self.envelope, self.envelope_stale = env, stale
+        self.envelope_status = status or EnvelopeStatus(
+            EnvelopeState.READY if env is not None else EnvelopeState.BUILDING)
         self.requested_key = env.key if env is not None else ""
 
     def request_envelope(self, key: str, label: str = "") -> int:
@@ -359,28 +379,35 @@ class MonitorLogic:
         self.generation += 1
         self.requested_key, self.requested_label = key, label
         if self.envelope is None:
-            self.envelope_state, self.envelope_stale = "building", False
+            state, self.envelope_stale = EnvelopeState.BUILDING, False
         elif self.envelope.key != key:
-            self.envelope_state, self.envelope_stale = "rebuilding", True
+            state, self.envelope_stale = EnvelopeState.REBUILDING, True
         else:
-            self.envelope_state, self.envelope_stale = "ready", False
+            state, self.envelope_stale = EnvelopeState.READY, False
+        self.envelope_status = EnvelopeStatus(state)
         return self.generation
+
+    def envelope_progress(self, done: int, total: int) -> None:
+        """The latest request's build has done ``done`` of ``total`` fold angles."""
+        st = self.envelope_status.state
+        if st in (EnvelopeState.BUILDING, EnvelopeState.REBUILDING):
+            self.envelope_status = EnvelopeStatus(st, int(done), int(total))
 
     def install_envelope(self, env: Envelope, gen: int, label: str = "") -> bool:
         """Install the result of request ``gen``; refused (False, nothing changes)
         unless it answers the latest request with the key requested."""
         if gen != self.generation or env.key != self.requested_key:
             return False
-        self.set_envelope(env, "ready", stale=False)
+        self.set_envelope(env)
         self.envelope_label = label
         return True
 
     def envelope_failed(self, gen: int, message: str) -> bool:
-        """Request ``gen`` failed with ``message`` (``error: …``); ignored (False)
-        if a newer request superseded it."""
+        """Request ``gen`` failed, for the reason ``message``; ignored (False) if a
+        newer request superseded it."""
         if gen != self.generation:
             return False
-        self.envelope_state = message
+        self.envelope_status = EnvelopeStatus(EnvelopeState.FAILED, error=message)
         return True
 
     def _serving_other(self) -> bool:
@@ -443,7 +470,7 @@ class MonitorLogic:
     def counts(self) -> dict:
         """Inputs received and rejected, per stream and kind."""
         out = {}
-        for st in (self.fold, self.airspeed, self.command, self.joints):
+        for st in self.inputs.values():
             out[f"{st.name}.received"] = st.received
             out[f"{st.name}.invalid"] = st.invalid_total
             for k, v in sorted(st.invalid.items()):
@@ -473,9 +500,10 @@ class MonitorLogic:
         stale = error = warn = lost = False
         env = self.envelope
         st = Status(t=t, level=OK, reasons=reasons, warning=True)
+        failed = self.envelope_status.state is EnvelopeState.FAILED
         if env is None:
-            reasons.append(f"envelope not ready ({self.envelope_state})")
-            if self.envelope_state.startswith("error"):
+            reasons.append(f"envelope not ready ({self.envelope_status})")
+            if failed:
                 error = True
             else:
                 stale = True
@@ -569,12 +597,12 @@ class MonitorLogic:
                                                  if self.requested_label else "")
                       if self.requested_key and self.requested_key != env.key
                       else "the requested one")
-            if self.envelope_state.startswith("error"):
-                reasons.append(f"envelope {wanted} failed ({self.envelope_state}); serving "
+            if failed:
+                reasons.append(f"envelope {wanted} failed ({self.envelope_status}); serving "
                                f"the previous one, {serving}")
                 error = True
             else:
-                reasons.append(f"envelope rebuilding ({self.envelope_state}): serving the "
+                reasons.append(f"envelope rebuilding ({self.envelope_status}): serving the "
                                f"previous one, {serving}, while {wanted} is awaited")
                 warn = True
         st.level = STALE if stale else ERROR if error else WARN if warn else OK
@@ -634,8 +662,7 @@ def snapshot(logic: MonitorLogic) -> dict:
         return {f: getattr(st, f) for f in _INPUT_FIELDS}
     ex, exf = logic.exact, logic.exact_flutter
     return {
-        "inputs": {st.name: inp(st) for st in (logic.fold, logic.airspeed, logic.command,
-                                               logic.joints)},
+        "inputs": {name: inp(st) for name, st in logic.inputs.items()},
         "latch": logic._latch.on, "predicted_latch": logic._plat.on,
         "exact": None if ex is None else {
             "psi": ex.psi, "speed": ex.speed, "eta_re": [float(e.real) for e in ex.eta],
@@ -650,7 +677,7 @@ def snapshot(logic: MonitorLogic) -> dict:
 
 def restore(logic: MonitorLogic, snap: dict) -> None:
     """Inverse of :func:`snapshot` (envelope and settings are set separately)."""
-    for st in (logic.fold, logic.airspeed, logic.command, logic.joints):
+    for st in logic.inputs.values():
         d = snap.get("inputs", {}).get(st.name)
         if d:
             for f in _INPUT_FIELDS:

@@ -477,9 +477,11 @@ def replay(path: str, cache_dir: Optional[str] = None, rebuild: bool = False,
            workers: int = 2, flutter_checks: int = 10, verify_exact: bool = True,
            rtol: float = 1e-9) -> ReplayReport:
     """Replay a session (see module doc); returns the report (``report.ok``)."""
+    from .diagnostics import flutter_values
     from .envelope import default_cache_dir, exact_flutter, exact_state
-    from .logic import LEVEL_NAMES, MonitorLogic, Settings, restore
-    from .topics import parse_envelope, parse_exact_flutter, parse_exact_state, status_values
+    from .inputs import BY_NAME, apply
+    from .logic import LEVEL_NAMES, EnvelopeStatus, MonitorLogic, Settings, restore
+    from .topics import parse_envelope, parse_exact_flutter, parse_exact_state
 
     t_start = time.monotonic()
     rep = ReplayReport(path)
@@ -498,7 +500,7 @@ def replay(path: str, cache_dir: Optional[str] = None, rebuild: bool = False,
     def setup_topics(cfg):
         nonlocal node, topics, out
         node = cfg.get("node", node)
-        topics = {v: k for k, v in cfg.get("topics", {}).items() if v}
+        topics = {v: BY_NAME[k] for k, v in cfg.get("topics", {}).items() if v and k in BY_NAME}
         out = {node + "/" + k: k for k in (
             "damping_margin", "flutter_speed", "speed_margin", "flutter_warning", "modes",
             "predicted/damping_margin", "predicted/flutter_speed", "predicted/speed_margin",
@@ -537,10 +539,9 @@ def replay(path: str, cache_dir: Optional[str] = None, rebuild: bool = False,
                 except Exception as exc:
                     rep.errors.append(f"envelope {cfg['envelope_key'][:12]}: {exc}")
                     break
-            if env is not logic.envelope:
-                logic.set_envelope(env)
-            logic.envelope_state = cfg.get("envelope_state", "ready" if env else "building")
-            logic.envelope_stale = bool(cfg.get("envelope_stale", False))
+            state = cfg.get("envelope_state")
+            logic.set_envelope(env, EnvelopeStatus.parse(state) if state else None,
+                               stale=bool(cfg.get("envelope_stale", False)))
             if "snapshot" in cfg:
                 restore(logic, cfg["snapshot"])
             continue
@@ -549,14 +550,7 @@ def replay(path: str, cache_dir: Optional[str] = None, rebuild: bool = False,
         inp = topics.get(m.topic)
         if inp is not None:
             rep.inputs += 1
-            if inp == "fold_angle":
-                logic.on_fold_angle(m.msg.data, t)
-            elif inp == "airspeed":
-                logic.on_airspeed(m.msg.data, t)
-            elif inp == "fold_angle_command":
-                logic.on_command(m.msg.data, t)
-            elif inp == "joint_states":
-                logic.on_joint_state(list(m.msg.name), list(m.msg.position), t)
+            apply(logic, inp, m.msg, t)             # the node's own input table
             continue
         if kind in ("exact/state", "exact/flutter"):
             if kind == "exact/state":
@@ -648,8 +642,7 @@ def replay(path: str, cache_dir: Optional[str] = None, rebuild: bool = False,
             rep.counts = {k: int(v) for k, v in kv.items()
                           if (k.endswith(".received") or ".invalid" in k or k.endswith(".dropped"))
                           and v.lstrip("-").isdigit()}
-            mine_kv = status_values(st)
-            mine_kv.update({k: str(v) for k, v in logic.counts().items()})
+            mine_kv = flutter_values(st, logic.counts())
             for k, v in mine_kv.items():
                 if k not in kv:
                     continue

@@ -24,7 +24,7 @@ from .envelope import Envelope, ExactFlutter, ExactState
 __all__ = ["TYPE_OF", "MODES_FIELDS", "ENVELOPE_FIELDS", "EXACT_STATE_FIELDS",
            "EXACT_FLUTTER_FIELDS", "envelope_msg", "modes_msg", "exact_state_msg",
            "exact_flutter_msg", "parse_exact_state", "parse_exact_flutter", "status_values",
-           "parse_envelope"]
+           "parse_envelope", "cdr_serializer"]
 
 MODES_FIELDS = ("frequency_hz", "damping_ratio")
 ENVELOPE_FIELDS = ("fold_angle_rad", "flutter_speed_mps", "flutter_frequency_hz",
@@ -141,3 +141,25 @@ def status_values(st) -> dict:
         "predicted.damping_margin": p.damping_margin, "predicted.warning": p.warning,
     }
     return {k: (v if isinstance(v, str) else _fmt(v)) for k, v in out.items()}
+
+
+def cdr_serializer():
+    """The recorder's serializer: CDR bytes of a message, cut to their exact length
+    (rclpy may append padding).  Float64 and Bool, nearly all of a recording, are
+    packed here: rclpy's ``serialize_message`` costs 11 µs a message warm and 0.2 ms
+    cold."""
+    import struct
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Bool, Float64
+    from .msgdefs import cdr_size
+    le = b"\x00\x01\x00\x00"                 # encapsulation: plain CDR, little endian
+    pack_f64 = struct.Struct("<d").pack
+
+    def cdr(msg) -> bytes:
+        kind = type(msg)
+        if kind is Float64:
+            return le + pack_f64(msg.data)
+        if kind is Bool:
+            return le + (b"\x01" if msg.data else b"\x00")
+        return serialize_message(msg)[:cdr_size(msg)]
+    return cdr

@@ -1,20 +1,24 @@
-"""foldwing_ros without ROS: the envelope against the core, the monitor logic
-(fail-safe rules, hysteresis, invalid-input counting), schemas, the recorder
-and recover on cut files."""
+"""foldwing_ros without ROS or mcap: the envelope against the core, the monitor logic
+(fail-safe rules, hysteresis, invalid-input counting, envelope requests), the input
+and parameter tables, the diagnostics' task functions, and schemas.  The recorder and
+recover (they need mcap) are in test_ros_recorder.py.
+
+``test_logic_needs_neither_ros_nor_mcap`` runs this file with rclpy, the ROS message
+packages and mcap made unimportable."""
 import json
 import math
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-pytest.importorskip("mcap")
-
-from foldwing_core import eigenvalues, flutter, loci, presets  # noqa: E402
-from foldwing_ros import envelope as E  # noqa: E402
-from foldwing_ros.logic import (ERROR, OK, STALE, WARN, MonitorLogic, SequenceGaps,  # noqa: E402
-                                Settings, classify_airspeed, classify_fold_angle, restore,
-                                snapshot)
+from foldwing_core import eigenvalues, flutter, loci, presets
+from foldwing_ros import envelope as E
+from foldwing_ros.logic import (ERROR, OK, STALE, WARN, EnvelopeState, EnvelopeStatus,
+                                MonitorLogic, SequenceGaps, Settings, classify_airspeed,
+                                classify_fold_angle, restore, snapshot)
 
 GRID = E.Grid(15.0, 50.0, 0.5, 4)
 S = 1_000_000_000
@@ -284,7 +288,8 @@ def test_fail_safe_rules(env):
     assert lg.fold.value == 0.2
     # envelope failure is ERROR, not STALE
     lg2 = MonitorLogic()
-    lg2.envelope_state = "error: boom"
+    assert lg2.envelope_failed(lg2.request_envelope("k"), "boom")
+    assert lg2.envelope_status == EnvelopeStatus(EnvelopeState.FAILED, error="boom")
     lg2.on_fold_angle(0.1, S)
     lg2.on_airspeed(1.0, S)
     assert lg2.evaluate(S).level == ERROR
@@ -385,94 +390,6 @@ def test_schema_texts():
     assert "MSG: std_msgs/msg/MultiArrayLayout" in txt and "=" * 80 in txt
 
 
-def _ros2_messages(path):
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-    with open(path, "rb") as f:
-        return [m for *_, m in make_reader(f, decoder_factories=[DecoderFactory()])
-                .iter_decoded_messages()]
-
-
-def _write_session(path, n, flush_period=0.05):
-    import time
-    from foldwing_ros.recorder import Recorder
-    rec = Recorder(str(path), {"foldwing": {"wing": "duke"}}, flush_period=flush_period)
-    data = bytes([0, 1, 0, 0]) + np.float64(1.5).tobytes()
-    for i in range(n):
-        rec.write("/airspeed", "std_msgs/msg/Float64", data, 1_000 + i)
-        if i % 100 == 0:
-            time.sleep(0.06)
-    return rec
-
-
-def test_recorder_and_recover(tmp_path):
-    from foldwing_ros.mcap_tools import is_complete, read_session, recover
-    p = tmp_path / "s.mcap"
-    rec = _write_session(p, 500)
-    rec.close()
-    assert is_complete(str(p)) and rec.stats.written == 500
-    msgs = _ros2_messages(str(p))
-    assert len(msgs) == 500 and msgs[0].data == 1.5
-    # cut it anywhere after the header: recover keeps every complete chunk
-    raw = p.read_bytes()
-    for cut in (len(raw) // 3, len(raw) // 2, len(raw) - 40):
-        q = tmp_path / f"cut{cut}.mcap"
-        q.write_bytes(raw[:cut])
-        assert not is_complete(str(q))
-        r = recover(str(q))
-        assert is_complete(str(q)) and os.path.exists(str(q) + ".orig")
-        got = [m.msg.data for m in read_session(str(q))]
-        assert len(got) == r.messages and 0 < r.messages <= 500
-        assert len(_ros2_messages(str(q))) == r.messages
-
-
-def test_recorder_serializes_on_its_own_thread(tmp_path):
-    """``write`` only queues: messages are serialized by the writer thread, in order,
-    and one that cannot be serialized is counted as dropped, not written."""
-    import threading
-    from foldwing_ros.mcap_tools import read_session
-    from foldwing_ros.recorder import Recorder
-    threads = []
-
-    def serialize(x):
-        threads.append(threading.current_thread().name)
-        return bytes([0, 1, 0, 0]) + np.float64(x).tobytes()     # ValueError for "bad"
-
-    p = tmp_path / "t.mcap"
-    rec = Recorder(str(p), {"foldwing": {}}, flush_period=0.05, serialize=serialize)
-    for i, x in enumerate([0.5, 1.5, "bad", 2.5]):
-        assert rec.write("/airspeed", "std_msgs/msg/Float64", x, 1_000 + i)
-    rec.close()
-    assert set(threads) == {"foldwing-recorder"} and len(threads) == 4
-    assert (rec.stats.written, rec.stats.dropped) == (3, 1)
-    assert [m.msg.data for m in read_session(str(p))] == [0.5, 1.5, 2.5]
-
-
-def test_recorder_write_error_ends_file_cleanly(tmp_path):
-    """A write error (here: file-size limit) stops the recording, and the file is
-    cut back to its last complete record with a valid end."""
-    import resource
-    import signal
-    from foldwing_ros.mcap_tools import read_session
-    old = resource.getrlimit(resource.RLIMIT_FSIZE)
-    old_sig = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    p = tmp_path / "full.mcap"
-    try:
-        resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, old[1]))
-        rec = _write_session(p, 4000)
-        import time
-        time.sleep(0.3)
-    finally:
-        resource.setrlimit(resource.RLIMIT_FSIZE, old)
-        signal.signal(signal.SIGXFSZ, old_sig)
-    assert rec.error and "File too large" in rec.error
-    assert not rec.write("/airspeed", "std_msgs/msg/Float64", b"x", 1)
-    rec.close()
-    n = len(list(read_session(str(p))))
-    assert 0 < n < 4000
-    assert len(_ros2_messages(str(p))) == n     # readable as is
-
-
 # --------------------------------------------------------------------------- envelope requests
 def test_envelope_requests_never_let_an_older_envelope_pass_for_ok(env):
     """Issue 14 item 1, as the node drives it (MonitorLogic + Mailbox): random sequences
@@ -540,7 +457,7 @@ def test_envelope_requests_never_let_an_older_envelope_pass_for_ok(env):
         @rule(i=hs.integers(0, 100))
         def fail(self, i):
             gen, key = self.pending.pop(i % len(self.pending))
-            if self.logic.envelope_failed(gen, "error: RuntimeError: boom"):
+            if self.logic.envelope_failed(gen, "RuntimeError: boom"):
                 assert (gen, key) == self.latest
                 self.failed = True
 
@@ -584,3 +501,138 @@ def test_mailbox_keeps_the_newest_generation():
     assert box.put(2, "b") and not box.put(1, "a")
     assert box.take() == (2, "b") and box.take() is None
     assert box.put(1, "a") and box.put(3, "c") and box.take() == (3, "c")
+
+
+# --------------------------------------------------------------------------- the node's tables
+def test_envelope_status_is_one_enum_with_its_text():
+    """The envelope's state is an Enum set by MonitorLogic alone; its text in ~/config and
+    /diagnostics is unchanged (``building 12/46``, ``error: …``) and reads back (replay of
+    sessions recorded before the Enum)."""
+    lg = MonitorLogic()
+    assert lg.envelope_status.state is EnvelopeState.BUILDING and lg.envelope_state == "building"
+    gen = lg.request_envelope("a" * 64)
+    lg.envelope_progress(12, 46)
+    assert lg.envelope_state == "building 12/46"
+    assert "envelope not ready (building 12/46)" in lg.evaluate(S).reason
+    assert lg.envelope_failed(gen, "RuntimeError: boom")
+    lg.envelope_progress(13, 46)                       # a failed request shows no progress
+    assert lg.envelope_state == "error: RuntimeError: boom"
+    for text in ("building", "building 12/46", "rebuilding 3/46", "ready",
+                 "error: RuntimeError: boom: 1, 2"):
+        assert str(EnvelopeStatus.parse(text)) == text
+    assert EnvelopeStatus.parse("rebuilding 3/46") == EnvelopeStatus(EnvelopeState.REBUILDING, 3, 46)
+    with pytest.raises(ValueError):
+        EnvelopeStatus.parse("rebuilt")
+
+
+def test_input_table_drives_the_inputs():
+    """One row per input: its topic parameter (read-only), the logic's stream, its counts
+    and snapshot, the drop counter in /diagnostics, and the dispatch replay uses (the
+    same method and arguments as the node's callbacks)."""
+    from types import SimpleNamespace
+    from foldwing_ros.diagnostics import NodeState, flutter_task
+    from foldwing_ros.inputs import INPUTS, apply
+    from foldwing_ros.parameters import PARAMETERS
+    names = [i.name for i in INPUTS]
+    assert names == ["fold_angle", "airspeed", "fold_angle_command", "joint_states"]
+    for i in INPUTS:
+        p = PARAMETERS[f"topics.{i.name}"]
+        assert p.read_only and p.default == i.name and callable(getattr(MonitorLogic, i.method))
+    lg = MonitorLogic()
+    assert list(lg.inputs) == names and list(snapshot(lg)["inputs"]) == names
+    msgs = {"std_msgs/msg/Float64": SimpleNamespace(data=0.25),
+            "sensor_msgs/msg/JointState": SimpleNamespace(name=["a", "fold"], position=[0.0, 0.5])}
+    for k, i in enumerate(INPUTS):
+        assert apply(lg, i, msgs[i.type_name], (k + 1) * S)
+        assert lg.inputs[i.name].received == 1 and lg.inputs[i.name].t == (k + 1) * S
+    assert (lg.fold.value, lg.airspeed.value, lg.command.value) == (0.5, 0.25, 0.25)
+    assert {f"{n}.received" for n in names} <= set(lg.counts())
+    kv = flutter_task(NodeState("/m", "duke", "unsteady", lg.evaluate(5 * S), lg.counts(),
+                                lg.envelope_state, dropped={"airspeed": 3}))[2]
+    assert {k: kv[k] for k in kv if k.endswith(".dropped")} == {
+        "fold_angle.dropped": 0, "airspeed.dropped": 3, "fold_angle_command.dropped": 0,
+        "joint_states.dropped": 0}
+
+
+def test_parameter_table_builds_settings_and_grid():
+    """Settings' defaults and ranges, and the grid, come from the one parameter table;
+    a range written there is the range every check quotes."""
+    import dataclasses
+    from foldwing_ros import parameters as P
+    defaults = {n: p.default for n, p in P.PARAMETERS.items()}
+    assert P.settings(defaults) == Settings()
+    assert {f.name for f in dataclasses.fields(Settings)} == set(P.SETTINGS_PARAMS) | {
+        "exact_max_age"}
+    for field, name in P.SETTINGS_PARAMS.items():
+        assert getattr(Settings(), field) == P.PARAMETERS[name].default
+        lo, hi = P.PARAMETERS[name].range
+        with pytest.raises(ValueError, match=rf"{name} = .*\[{lo:g}, {hi:g}\]"):
+            Settings(**{field: hi + 0.005}).validate()
+    with pytest.raises(ValueError, match="warn_speed_margin .*critical_speed_margin"):
+        Settings(warn_speed_margin=0.04, critical_speed_margin=0.05).validate()
+    g = P.grid(defaults)
+    assert (g.fold_step_deg, g.u_max, g.du, g.n_modes) == (2.0, 60.0, 0.5, 6)
+    with pytest.raises(ValueError, match=r"envelope.speed_step = 5.0 .*envelope.u_max\]"):
+        P.grid(dict(defaults, **{"envelope.u_max": 1.0, "envelope.speed_step": 5.0}))
+    assert set(P.ENVELOPE_PARAMS) == {"wing", "aero_model", *P.GRID_PARAMS.values()}
+    with pytest.raises(ValueError, match="aero_model = 'potential' is unknown"):
+        P.check_together({"aero_model": "potential"}, defaults.get)
+
+
+def test_diagnostics_are_pure_task_functions():
+    """/diagnostics: named task functions of one NodeState snapshot, in diagnostic_updater's
+    style; the same state gives the same statuses, named after the node's fully qualified
+    name, and the state is immutable."""
+    import dataclasses
+    from foldwing_ros.diagnostics import ExactStats, NodeState, RecordingState, monitor_updater
+    lg = MonitorLogic()
+    st = lg.evaluate(S)
+    s = NodeState("/left/foldwing_monitor", "duke", "unsteady", st, lg.counts(),
+                  lg.envelope_state, recording=RecordingState(error="recording stopped: full"),
+                  exact=ExactStats(True, 20.0, computed=5, errors=1, last_error="boom"))
+    up = monitor_updater()
+    out = up.run(s)
+    assert out == up.run(s)
+    assert [(n, lvl) for n, lvl, *_ in out] == [("/left/foldwing_monitor: flutter", STALE),
+                                                ("/left/foldwing_monitor: recording", ERROR),
+                                                ("/left/foldwing_monitor: exact solver", WARN)]
+    flutter_kv = out[0][4]
+    assert flutter_kv["level"] == "STALE" and flutter_kv["envelope_state"] == "building"
+    assert out[0][2] == st.reason and out[1][2] == "recording stopped: full"
+    assert all(isinstance(v, str) for *_, kv in out for v in kv.values())
+    rec = dataclasses.replace(s, recording=RecordingState("/tmp/x.mcap", True, "", 7, 0, 99),
+                              exact=ExactStats(False, 0.0))
+    _, (_, lr, mr, _, kvr), (_, le, me, _, _) = up.run(rec)
+    assert (lr, mr, kvr["messages_written"]) == (OK, "recording to /tmp/x.mcap", "7")
+    assert (le, me) == (OK, "off")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.wing = "goland"
+
+
+BLOCKED = ("rclpy", "rcl_interfaces", "std_msgs", "std_srvs", "sensor_msgs", "diagnostic_msgs",
+           "builtin_interfaces", "rosidl_runtime_py", "mcap", "mcap_ros2", "rosbags")
+
+
+def test_logic_needs_neither_ros_nor_mcap(tmp_path):
+    """This file's tests pass, none skipped, in a process where rclpy, the ROS message
+    packages and mcap cannot be imported (a sys.meta_path blocker)."""
+    code = f"""
+import importlib.abc, sys
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in {BLOCKED!r}:
+            raise ImportError(f"{{name}} is hidden for this test")
+sys.meta_path.insert(0, Block())
+import pytest
+sys.exit(pytest.main([{__file__!r}, "-q", "-p", "no:cacheprovider", "--basetemp",
+                      {str(tmp_path / "t")!r}, "-k", "not worker and not needs_neither"]))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=600, cwd=os.path.dirname(os.path.dirname(__file__)))
+    tail = r.stdout.strip().splitlines()[-1] if r.stdout.strip() else r.stderr[-2000:]
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    assert " passed" in tail and "skipped" not in tail and "error" not in tail, tail
+    # the blocker works: the ROS side does not import there
+    r = subprocess.run([sys.executable, "-c", code.split("import pytest")[0] +
+                        "import foldwing_ros.monitor"], capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "is hidden for this test" in r.stderr

@@ -454,7 +454,7 @@ def test_recording_parameters_say_what_the_node_does(node, probe, tmp_path):
     gone.rmdir()                          # valid when set, removed since
     (ok, why), = probe.set_parameters({"recording.enabled": True})
     assert not ok and "does not exist" in why, why
-    assert params()["recording.enabled"] is False and node.recorder is None
+    assert params()["recording.enabled"] is False and node.session.recorder is None
     ok, why = probe.set_recording(True)
     assert not ok and "does not exist" in why, why
     assert params()["recording.enabled"] is False
@@ -463,17 +463,17 @@ def test_recording_parameters_say_what_the_node_does(node, probe, tmp_path):
     assert ok, why
     (ok, why), = probe.set_parameters({"recording.enabled": True})
     assert ok, why
-    assert node.recorder is not None and node.recorder.active
-    assert node.recorder.path.startswith(str(tmp_path))
+    assert node.session.recorder is not None and node.session.recorder.active
+    assert node.session.recorder.path.startswith(str(tmp_path))
     (ok, why), = probe.set_parameters({"recording.directory": before["recording.directory"]})
     assert not ok and "while recording" in why, why
     ok, path = probe.set_recording(False)
     assert ok and path.startswith(str(tmp_path)) and params()["recording.enabled"] is False
     ok, path = probe.set_recording(True)
     assert ok and params()["recording.enabled"] is True
-    node.recorder.error = "recording stopped: [Errno 28] No space left on device"
+    node.session.recorder.error = "recording stopped: [Errno 28] No space left on device"
     assert probe.wait_for(lambda: params()["recording.enabled"] is False, 5)
-    assert node.recorder is None and "No space left" in probe.diag(": recording")[1]
+    assert node.session.recorder is None and "No space left" in probe.diag(": recording")[1]
     (ok, why), = probe.set_parameters({"recording.directory": before["recording.directory"]})
     assert ok, why
 
@@ -548,9 +548,9 @@ def test_inputs_taken_together_publish_once(node, probe):
     node._send = spy
     try:
         with node._lock:                  # the input thread's own flush cannot interleave
-            n_lat = len(node._latency)
-            node._on_fold(Float64(data=math.radians(40.0)), _no_seq())
-            node._on_airspeed(Float64(data=14.0), _no_seq())
+            n_lat = len(node.latency.latency)
+            node.on_input["fold_angle"](Float64(data=math.radians(40.0)), _no_seq())
+            node.on_input["airspeed"](Float64(data=14.0), _no_seq())
             assert sent == []             # deferred: nothing out before the flush
             node.flush_inputs()
             st = node.logic.evaluate(node._now(), commit=False)
@@ -559,7 +559,7 @@ def test_inputs_taken_together_publish_once(node, probe):
         assert st.fold_angle == math.radians(40.0) and st.airspeed == 14.0
         assert dict((p, v) for p, v in sent)[node.pub_margin] == pytest.approx(
             st.speed_margin, rel=1e-12)
-        assert len(node._latency) == min(n_lat + 2, node._latency.maxlen)
+        assert len(node.latency.latency) == min(n_lat + 2, node.latency.latency.maxlen)
     finally:
         del node._send
     settle(probe, math.radians(30), 10.0, seconds=0.3)
@@ -575,17 +575,17 @@ def test_latency_and_its_two_shares(node, probe):
     time.sleep(0.3)
 
     def counts():
-        return node._lat_total, node._lat_over
+        return node.latency.total, node.latency.over
     with node._lock:
         n0 = counts()
         src = time.time_ns() - 3_000_000
-        node._on_fold(Float64(data=math.radians(30.0)),
+        node.on_input["fold_angle"](Float64(data=math.radians(30.0)),
                       {"source_timestamp": src, "received_timestamp": src + 2_000_000})
-        node._on_airspeed(Float64(data=10.0), _no_seq(src))
+        node.on_input["airspeed"](Float64(data=10.0), _no_seq(src))
         t0 = time.time_ns()
         node.flush_inputs()
         t1 = time.time_ns()
-        lat, dlv = list(node._latency)[-2:], list(node._delivery)[-2:]
+        lat, dlv = list(node.latency.latency)[-2:], list(node.latency.delivery)[-2:]
     assert t0 - src <= lat[0] <= t1 - src and lat[1] == lat[0]
     assert dlv == [2_000_000, -1]
     assert counts() == (n0[0] + 2, n0[1] + 2)                # 3 ms > the 2 ms default
@@ -594,7 +594,7 @@ def test_latency_and_its_two_shares(node, probe):
     try:
         with node._lock:
             n1 = counts()
-            node._on_airspeed(Float64(data=10.0), _no_seq(time.time_ns() - 3_000_000))
+            node.on_input["airspeed"](Float64(data=10.0), _no_seq(time.time_ns() - 3_000_000))
             node.flush_inputs()
             assert counts() == (n1[0] + 1, n1[1])
     finally:
@@ -604,7 +604,7 @@ def test_latency_and_its_two_shares(node, probe):
     assert not ok and "latency_budget_ms" in why and "0.01" in why
     settle(probe, math.radians(30), 10.0, seconds=1.2)      # real DDS inputs
     with node._lock:
-        pairs = list(zip(node._latency, node._delivery))[-40:]
+        pairs = list(zip(node.latency.latency, node.latency.delivery))[-40:]
     # reception lies between the source timestamp and the publish, for every input
     assert all(0 < d < t for t, d in pairs), pairs
     kv = probe.diag(": flutter")[2]
@@ -651,7 +651,8 @@ def test_cdr_fast_path_is_rclpy_bytes():
     cut to the CDR length (the generic path), including NaN, ±inf and -0.0."""
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Bool, Float64
-    from foldwing_ros.monitor import _cdr
+    from foldwing_ros.topics import cdr_serializer
+    _cdr = cdr_serializer()
     from foldwing_ros.msgdefs import cdr_size
     values = [0.0, -0.0, 1.5, -2.25e-300, 1.7976931348623157e308, math.inf, -math.inf,
               math.nan, 5e-324] + [random.uniform(-1e6, 1e6) for _ in range(50)]

@@ -137,7 +137,7 @@ def test_shipped_parameter_file_is_the_defaults():
     """config/monitor.yaml says it holds the defaults: every parameter of the node is in
     it, with the node's default value (so a node started without it behaves the same)."""
     import yaml
-    from foldwing_ros.monitor import PARAMETERS
+    from foldwing_ros.parameters import PARAMETERS
     with open(os.path.join(REPO, "config", "monitor.yaml")) as f:
         doc = yaml.safe_load(f)["foldwing_monitor"]["ros__parameters"]
 
@@ -148,4 +148,4 @@ def test_shipped_parameter_file_is_the_defaults():
             else:
                 yield pre + k, v
     shipped = dict(flat(doc))
-    assert shipped == {name: spec[0] for name, spec in PARAMETERS.items()}
+    assert shipped == {name: p.default for name, p in PARAMETERS.items()}

@@ -1,0 +1,96 @@
+"""The node's recording session: one :class:`~foldwing_ros.recorder.Recorder` at a
+time, started and stopped on request, and why recording stopped or did not start
+(no rclpy; the node calls it under its lock, so a session is in causal order)."""
+from __future__ import annotations
+
+import os
+from typing import Callable, Optional
+
+from .diagnostics import RecordingState
+from .parameters import directory_problem
+from .recorder import Recorder, qos_yaml, session_filename
+
+__all__ = ["Session"]
+
+
+class Session:
+    """Recording state of the node.  ``error`` says why the last session stopped or
+    did not start ('' = none); ``files`` lists every session file written."""
+
+    def __init__(self, logger, serialize: Optional[Callable] = None):
+        self.logger = logger
+        self.serialize = serialize
+        self.recorder: Optional[Recorder] = None
+        self.error = ""
+        self.files: list[str] = []
+
+    @property
+    def active(self) -> bool:
+        return self.recorder is not None and self.recorder.active
+
+    def write(self, topic: str, type_name: str, msg, t: int) -> None:
+        rec = self.recorder
+        if rec is not None and rec.active:
+            rec.write(topic, type_name, msg, t)      # serialized on the recorder's thread
+
+    def start(self, directory: str, flush_period: float, metadata: dict,
+              latched: dict, first: list, t: int) -> str:
+        """Start a session file in ``directory``; its path, or '' with :attr:`error`
+        set.  ``latched``: topic → reliable, for the transient-local QoS metadata;
+        ``first``: (topic, type name, message) written at ``t`` before anything else,
+        so a replay (or a late ``ros2 bag play``) starts from that state."""
+        if self.active:
+            return self.recorder.path
+        why = directory_problem(directory)
+        if why:
+            self.error = f"recording not started: {why}"
+            return ""
+        try:
+            path = session_filename(os.path.expanduser(str(directory)))
+            rec = Recorder(path, metadata, float(flush_period), serialize=self.serialize)
+        except OSError as exc:
+            self.error = f"recording not started: {exc}"
+            return ""
+        for topic, reliable in latched.items():
+            rec.set_qos(topic, qos_yaml(reliable, True, 1))
+        self.error = ""
+        self.recorder = rec
+        self.files.append(path)
+        self.logger.info(f"recording session to {path}")
+        for topic, type_name, msg in first:
+            rec.write(topic, type_name, msg, t)
+        return path
+
+    def detach(self) -> Optional[Recorder]:
+        """Take the recorder away (under the node's lock); :meth:`finish` closes it."""
+        rec, self.recorder = self.recorder, None
+        return rec
+
+    def finish(self, rec: Optional[Recorder]) -> str:
+        """Close ``rec`` (outside the lock: it waits for the writer); its path."""
+        if rec is None:
+            return ""
+        rec.close()
+        if rec.error:
+            self.error = rec.error
+        self.logger.info(f"recording stopped: {rec.path} ({rec.stats.written} messages)")
+        return rec.path
+
+    def failed(self) -> str:
+        """The recorder's own error, once it stopped by itself (disk full, write error)."""
+        rec = self.recorder
+        return rec.error if rec is not None and rec.error else ""
+
+    def key(self) -> tuple:
+        """(error, file being written): a change sends /diagnostics at once."""
+        rec = self.recorder
+        return (self.error or (rec.error if rec is not None else "") or "",
+                rec.path if rec is not None and rec.active else "")
+
+    def state(self) -> RecordingState:
+        rec = self.recorder
+        error = self.error or (rec.error if rec is not None else "")
+        if rec is None:
+            return RecordingState(error=error)
+        return RecordingState(rec.path, rec.active, error, rec.stats.written,
+                              rec.stats.dropped, rec.stats.bytes)
