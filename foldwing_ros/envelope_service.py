@@ -143,6 +143,10 @@ class EnvelopeService:
         if not self.logic.install_envelope(env, gen, info["label"]):
             return None             # superseded by a newer request: its result comes later
         self.spec = info
+        self.logger.info(
+            f"envelope {env.key[:12]} ready ({info['source']}; {info['seconds']:.2f} s): "
+            f"{info['wing']}, {info['aero_model']}, U_crit {float(env.critical_speed.min()):.3f}"
+            f" … {float(env.critical_speed.max()):.3f} m/s over ψ = 0 … 90°")
         return env, info
 
     def close(self) -> None:

@@ -481,6 +481,7 @@ def replay(path: str, cache_dir: Optional[str] = None, rebuild: bool = False,
     from .envelope import default_cache_dir, exact_flutter, exact_state
     from .inputs import BY_NAME, apply
     from .logic import LEVEL_NAMES, EnvelopeStatus, MonitorLogic, Settings, restore
+    from .outputs import OUTPUTS
     from .topics import parse_envelope, parse_exact_flutter, parse_exact_state
 
     t_start = time.monotonic()
@@ -501,11 +502,8 @@ def replay(path: str, cache_dir: Optional[str] = None, rebuild: bool = False,
         nonlocal node, topics, out
         node = cfg.get("node", node)
         topics = {v: BY_NAME[k] for k, v in cfg.get("topics", {}).items() if v and k in BY_NAME}
-        out = {node + "/" + k: k for k in (
-            "damping_margin", "flutter_speed", "speed_margin", "flutter_warning", "modes",
-            "predicted/damping_margin", "predicted/flutter_speed", "predicted/speed_margin",
-            "predicted/flutter_warning", "envelope", "exact/state", "exact/flutter", "config")}
-        out["/diagnostics"] = "diagnostics"
+        out = {o.name if o.name.startswith("/") else f"{node}/{o.name}": o.name.lstrip("/")
+               for o in OUTPUTS}                    # the node's own output table
 
     def mism(t, topic, what, a, b):
         rep.n_mismatches += 1

@@ -19,8 +19,8 @@ from foldwing_core.aero import MODELS
 from .envelope import Grid, load_wing, short
 from .inputs import INPUTS
 
-__all__ = ["Param", "PARAMETERS", "ENVELOPE_PARAMS", "SETTINGS_PARAMS", "Settings", "allowed",
-           "GRID_PARAMS", "unknown_parameter", "check_parameter", "check_together",
+__all__ = ["Param", "PARAMETERS", "descriptor", "ENVELOPE_PARAMS", "SETTINGS_PARAMS", "Settings", "allowed",
+           "GRID_PARAMS", "unknown_parameter", "check_parameter", "check_together", "check_set", "one_line",
            "directory_problem", "settings", "grid"]
 
 
@@ -96,6 +96,25 @@ ENVELOPE_PARAMS = tuple(p.name for p in _TABLE if p.envelope)
 SETTINGS_PARAMS = {p.builds.split(".")[1]: p.name for p in _TABLE if p.builds.startswith("settings.")}
 #: Grid field → parameter name
 GRID_PARAMS = {p.builds.split(".")[1]: p.name for p in _TABLE if p.builds.startswith("grid.")}
+
+
+def descriptor(p: Param):
+    """The rcl_interfaces ParameterDescriptor of ``p`` (rclpy imported here only).
+    Dynamic typing, so that a wrong type reaches :func:`check_parameter`: rclpy's own
+    message for it names neither the parameter nor its range."""
+    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                    ParameterType)
+    kw = {"type": {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+                   float: ParameterType.PARAMETER_DOUBLE,
+                   str: ParameterType.PARAMETER_STRING}[type(p.default)]}
+    if p.range is not None and isinstance(p.default, float):
+        kw["floating_point_range"] = [FloatingPointRange(
+            from_value=float(p.range[0]), to_value=float(p.range[1]), step=0.0)]
+    elif p.range is not None:
+        kw["integer_range"] = [IntegerRange(from_value=int(p.range[0]),
+                                            to_value=int(p.range[1]), step=1)]
+    return ParameterDescriptor(name=p.name, description=p.description,
+                               read_only=p.read_only, dynamic_typing=True, **kw)
 
 
 def allowed(name: str) -> str:
@@ -217,6 +236,31 @@ def check_together(new: Mapping, current: Callable[[str], object]) -> None:
     if "wing" in new:
         load_wing(new["wing"])
     grid({name: value(name) for name in GRID_PARAMS.values()})
+
+
+def check_set(new: Mapping, current: Callable[[str], object],
+              declared: Callable[[str], bool]) -> None:
+    """The checks of a ``set_parameters`` (and of the start-up values): every name
+    known (:func:`unknown_parameter` otherwise; ``declared`` tells the names rclpy
+    declares, such as ``use_sim_time``), each value valid on its own, and all of them
+    together with the ``current`` ones (:func:`check_together`).  ValueError with the
+    reason, in one line of at most 400 characters."""
+    try:
+        for name, value in new.items():
+            if name not in PARAMETERS and not declared(name):
+                raise ValueError(unknown_parameter(name))
+            why = check_parameter(name, value)
+            if why:
+                raise ValueError(why)
+        check_together(new, current)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(one_line(exc)) from None
+
+
+def one_line(exc) -> str:
+    """``str(exc)`` in one line of at most 400 characters (a reason people read)."""
+    why = " ".join(str(exc).split())
+    return why if len(why) <= 400 else why[:399] + "…"
 
 
 def grid(values: Mapping) -> Grid:

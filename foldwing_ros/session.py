@@ -3,14 +3,29 @@ time, started and stopped on request, and why recording stopped or did not start
 (no rclpy; the node calls it under its lock, so a session is in causal order)."""
 from __future__ import annotations
 
+import json
 import os
+import time
 from typing import Callable, Optional
 
 from .diagnostics import RecordingState
 from .parameters import directory_problem
 from .recorder import Recorder, qos_yaml, session_filename
 
-__all__ = ["Session"]
+__all__ = ["Session", "session_metadata"]
+
+
+def session_metadata(config: dict, wing_fields: dict) -> dict:
+    """The ``foldwing`` metadata record of a session file (docs/ros.md §10), from the
+    ``~/config`` document and the wing's fields."""
+    return {"foldwing": {
+        "package": "foldwing_ros", "package_version": config["package_version"],
+        "core_version": config["core_version"], "node": config["node"],
+        "wing": config["wing"], "wing_fields": json.dumps(wing_fields),
+        "aero_model": config["aero_model"], "grid": json.dumps(config["grid"]),
+        "envelope_key": config["envelope_key"],
+        "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "config": json.dumps(config)}}
 
 
 class Session:

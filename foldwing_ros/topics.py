@@ -24,7 +24,7 @@ from .envelope import Envelope, ExactFlutter, ExactState
 __all__ = ["TYPE_OF", "MODES_FIELDS", "ENVELOPE_FIELDS", "EXACT_STATE_FIELDS",
            "EXACT_FLUTTER_FIELDS", "envelope_msg", "modes_msg", "exact_state_msg",
            "exact_flutter_msg", "parse_exact_state", "parse_exact_flutter", "status_values",
-           "parse_envelope", "cdr_serializer"]
+           "parse_envelope", "cdr_serializer", "config_document"]
 
 MODES_FIELDS = ("frequency_hz", "damping_ratio")
 ENVELOPE_FIELDS = ("fold_angle_rad", "flutter_speed_mps", "flutter_frequency_hz",
@@ -163,3 +163,23 @@ def cdr_serializer():
             return le + (b"\x01" if msg.data else b"\x00")
         return serialize_message(msg)[:cdr_size(msg)]
     return cdr
+
+
+def config_document(node: str, wing: str, aero_model: str, grid, logic, topics: dict,
+                    with_snapshot: bool = False) -> dict:
+    """The ``~/config`` document: what the logic runs with (replay rebuilds it from
+    this).  ``node``: the fully qualified name; ``topics``: input name → topic ('' = off);
+    ``with_snapshot``: also the logic's state (the first message of a session)."""
+    import foldwing_core
+    from .logic import snapshot
+    env = logic.envelope
+    d = {"package_version": foldwing_core.__version__, "core_version": foldwing_core.__version__,
+         "node": node, "wing": wing, "aero_model": aero_model, "grid": dict(grid.__dict__),
+         "settings": dict(logic.settings.__dict__), "fold_joint": logic.fold_joint,
+         "topics": dict(topics), "envelope_key": env.key if env is not None else "",
+         "envelope_doc": env.doc if env is not None else None,
+         "envelope_state": logic.envelope_state, "envelope_stale": logic.envelope_stale,
+         "envelope_requested": logic.requested_key}
+    if with_snapshot:
+        d["snapshot"] = snapshot(logic)
+    return d

@@ -539,13 +539,14 @@ def test_inputs_taken_together_publish_once(node, probe):
     probe.feed(None)
     time.sleep(0.3)
     sent = []
-    send = node._send
+    send = node.out.send
+    margins = [node.out.pub[n] for n in ("damping_margin", "flutter_speed", "speed_margin")]
 
     def spy(pub, msg, t):
-        if pub in (node.pub_damping, node.pub_flutter, node.pub_margin):
+        if pub in margins:
             sent.append((pub, msg.data))
         return send(pub, msg, t)
-    node._send = spy
+    node.out.send = spy
     try:
         with node._lock:                  # the input thread's own flush cannot interleave
             n_lat = len(node.latency.latency)
@@ -555,13 +556,13 @@ def test_inputs_taken_together_publish_once(node, probe):
             node.flush_inputs()
             st = node.logic.evaluate(node._now(), commit=False)
             node.flush_inputs()           # nothing pending: nothing more
-        assert [p for p, _ in sent] == [node.pub_damping, node.pub_flutter, node.pub_margin]
+        assert [p for p, _ in sent] == [node.out.pub["damping_margin"], node.out.pub["flutter_speed"], node.out.pub["speed_margin"]]
         assert st.fold_angle == math.radians(40.0) and st.airspeed == 14.0
-        assert dict((p, v) for p, v in sent)[node.pub_margin] == pytest.approx(
+        assert dict((p, v) for p, v in sent)[node.out.pub["speed_margin"]] == pytest.approx(
             st.speed_margin, rel=1e-12)
         assert len(node.latency.latency) == min(n_lat + 2, node.latency.latency.maxlen)
     finally:
-        del node._send
+        del node.out.send
     settle(probe, math.radians(30), 10.0, seconds=0.3)
 
 
@@ -626,13 +627,14 @@ def test_late_warning_never_overtakes_a_newer_one(node):
     with node._lock:
         t = node._now()
         now = bool(node._last_warning)
-        assert node._send(node.pub_warning, Bool(data=now), t)
-        assert not node._send(node.pub_warning, Bool(data=not now), t - 1)
+        send, pub = node.out.send, node.out.pub
+        assert send(pub["flutter_warning"], Bool(data=now), t)
+        assert not send(pub["flutter_warning"], Bool(data=not now), t - 1)
         if node._last_pwarning is not None:       # a command has been given
             pw = bool(node._last_pwarning)
-            assert node._send(node.pub_p_warning, Bool(data=pw), t)
-            assert not node._send(node.pub_p_warning, Bool(data=not pw), t - 1)
-        assert node._send(node.pub_modes, node_modes_msg(node, t), t - 1)   # timer-only topic
+            assert send(pub["predicted/flutter_warning"], Bool(data=pw), t)
+            assert not send(pub["predicted/flutter_warning"], Bool(data=not pw), t - 1)
+        assert send(pub["modes"], node_modes_msg(node, t), t - 1)   # timer-only topic
 
 
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="needs Linux SCHED_IDLE")

@@ -1,0 +1,105 @@
+"""The monitor's output topics, in one table, and their publishing (rclpy is imported
+only by :class:`Outputs`; replay reads the table).
+
+Each :class:`Output` names the topic (``~/`` = private to the node), its message type
+and QoS, and whether both the input thread and the timer publish it (``shared``: only
+a message newer than the last one sent goes out).  :class:`Outputs` creates the
+publishers and records every message it publishes, at its time, in the session.
+"""
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from typing import Optional
+
+from .inputs import message_class
+
+__all__ = ["Output", "OUTPUTS", "Outputs"]
+
+
+@dataclass(frozen=True)
+class Output:
+    name: str                 # topic relative to the node ('~/' + name), or absolute
+    type_name: str
+    latched: bool = False     # reliable, transient local, depth 1 (else reliable, depth 10)
+    shared: bool = False      # published by the input thread and the timer
+
+
+_F, _B, _A = "std_msgs/msg/Float64", "std_msgs/msg/Bool", "std_msgs/msg/Float64MultiArray"
+OUTPUTS = (
+    Output("damping_margin", _F), Output("flutter_speed", _F), Output("speed_margin", _F),
+    Output("flutter_warning", _B, latched=True, shared=True), Output("modes", _A),
+    Output("predicted/damping_margin", _F, shared=True),
+    Output("predicted/flutter_speed", _F, shared=True),
+    Output("predicted/speed_margin", _F, shared=True),
+    Output("predicted/flutter_warning", _B, latched=True, shared=True),
+    Output("envelope", _A, latched=True), Output("exact/state", _A), Output("exact/flutter", _A),
+    Output("config", "std_msgs/msg/String", latched=True),
+    Output("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
+)
+
+
+class Outputs:
+    """The publishers of :data:`OUTPUTS` on ``node`` (``pub[name]``), recording into
+    ``session`` (a :class:`~foldwing_ros.session.Session`)."""
+
+    def __init__(self, node, session):
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        qos = {latched: QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=1 if latched else 10,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            for latched in (False, True)}
+        self.session = session
+        self._f64, self._bool = message_class(_F), message_class(_B)
+        self.pub = {o.name: node.create_publisher(
+            message_class(o.type_name), o.name if o.name.startswith("/") else f"~/{o.name}",
+            qos[o.latched]) for o in OUTPUTS}
+        self._type = {self.pub[o.name]: o.type_name for o in OUTPUTS}
+        #: the latched topics' names → reliable (the session's QoS metadata)
+        self.latched = {self.pub[o.name].topic_name: True for o in OUTPUTS if o.latched}
+        # published by the input thread and by the timer: publisher → stamp of the last sent
+        self._last = {self.pub[o.name]: 0 for o in OUTPUTS if o.shared}
+        self._lock = threading.Lock()
+
+    def margins(self, st, t: int) -> None:
+        """``~/damping_margin``, ``~/flutter_speed`` and ``~/speed_margin`` of status
+        ``st``, sent now (the input path)."""
+        f64 = self._f64
+        self.publish("damping_margin", f64(data=float(st.damping_margin)), t)
+        self.publish("flutter_speed", f64(data=float(st.flutter_speed)), t)
+        self.publish("speed_margin", f64(data=float(st.speed_margin)), t)
+
+    def prediction(self, pr, t: int, later: Optional[list] = None) -> None:
+        """``~/predicted/*`` of prediction ``pr``."""
+        f64 = self._f64
+        self.publish("predicted/damping_margin", f64(data=float(pr.damping_margin)), t, later)
+        self.publish("predicted/flutter_speed", f64(data=float(pr.flutter_speed)), t, later)
+        self.publish("predicted/speed_margin", f64(data=float(pr.speed_margin)), t, later)
+        self.publish("predicted/flutter_warning", self._bool(data=bool(pr.warning)), t, later)
+
+    def topic(self, name: str) -> str:
+        return self.pub[name].topic_name
+
+    def publish(self, name: str, msg, t: int, later: Optional[list] = None) -> None:
+        """Record ``msg`` at ``t`` (in order: the caller holds the node's lock) and send
+        it: now, or, with a list ``later``, once the lock is released (:meth:`send`)."""
+        pub = self.pub[name]
+        if later is None:
+            self.send(pub, msg, t)
+        else:
+            later.append((pub, msg, t))
+        self.session.write(pub.topic_name, self._type[pub], msg, t)
+
+    def send(self, pub, msg, t: int) -> bool:
+        """Publish ``msg``, stamped ``t``.  On a shared topic only if no newer message
+        went out on it.  True if published."""
+        if pub not in self._last:
+            pub.publish(msg)
+            return True
+        with self._lock:
+            if t <= self._last[pub]:
+                return False
+            pub.publish(msg)
+            self._last[pub] = t
+            return True
