@@ -106,8 +106,6 @@ class Bench:
         self.args = args
         self.tmp = tempfile.mkdtemp(prefix="fw_bench_", dir=args.tmp)
         self.env = ros_environment(os.path.join(self.tmp, "ros_log"))
-        if args.executor:
-            self.env["FOLDWING_EXECUTOR"] = args.executor
         import rclpy
         from std_msgs.msg import Float64
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -342,7 +340,6 @@ class Bench:
         return {"date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                 "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cpus, "
                            f"{platform.platform()}, Python {platform.python_version()}",
-                "executor": a.executor or os.environ.get("FOLDWING_EXECUTOR", "default"),
                 "monitor": a.monitor_path or "this tree",
                 "rt_priority": a.thread_priority, "lean_probe": a.lean, "floor": floor,
                 "loadavg_before": load0, "loadavg_after": load1,
@@ -433,8 +430,7 @@ def table(r: dict) -> str:
                  f"{f(rss, '.0f')} MB (peak {f(hwm, '.0f')} MB); exact child {kids} MB",
                  hwm <= 200))
     w = [max(len(x[i]) for x in rows) for i in range(3)]
-    lines = [f"# {r['date_utc']}; {r['machine']}; monitor from {r['monitor']}, "
-             f"executor {r['executor']}"
+    lines = [f"# {r['date_utc']}; {r['machine']}; monitor from {r['monitor']}"
              + (", lean probe" if r.get("lean_probe") else ", full probe (every output)")
              + (f", thread_priority {r['rt_priority']} (SCHED_FIFO)" if r.get("rt_priority")
                 else ""),
@@ -457,7 +453,6 @@ def main(argv=None):
                     help="s between this process's node coming up and the first start")
     ap.add_argument("--skip-rebuild", action="store_true")
     ap.add_argument("--best-effort", action="store_true", help="also best-effort publishers")
-    ap.add_argument("--executor", default="", help="FOLDWING_EXECUTOR for the node")
     ap.add_argument("--cache-dir", default="", help="envelope cache (default: the user cache)")
     ap.add_argument("--monitor-path", default="",
                     help="PYTHONPATH for the monitor only: a directory with another "

@@ -104,8 +104,9 @@ class EnvelopeStatus:
 
     @classmethod
     def parse(cls, text: str) -> "EnvelopeStatus":
-        if text.startswith("error"):
-            return cls(EnvelopeState.FAILED, error=text.partition(": ")[2])
+        head, _, reason = text.partition(": ")
+        if head == EnvelopeState.FAILED.value:
+            return cls(EnvelopeState.FAILED, error=reason)
         word, _, progress = text.partition(" ")
         done, _, total = progress.partition("/")
         return cls(EnvelopeState(word), int(done or 0), int(total or 0))

@@ -621,7 +621,7 @@ import importlib.abc, sys
 class Block(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
         if name.split(".")[0] in {BLOCKED!r}:
-            raise ImportError(f"{{name}} is hidden for this test")
+            raise ModuleNotFoundError(f"{{name}} is hidden for this test")
 sys.meta_path.insert(0, Block())
 import pytest
 sys.exit(pytest.main([{__file__!r}, "-q", "-p", "no:cacheprovider", "--basetemp",
