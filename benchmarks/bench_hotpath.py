@@ -46,12 +46,20 @@ def measure(n: int, gaps=(0.0, 0.01)) -> dict:
     rclpy.init()
     node = FlutterMonitor()        # the defaults = config/monitor.yaml (test_ros_package)
     try:
-        t_end = time.monotonic() + 120
-        while node.logic.envelope is None and time.monotonic() < t_end:
+        wired = hasattr(node, "on_input")       # the node as wiring (a --base before it: no)
+
+        def take_envelope():
+            if not wired:
+                return node._take_envelope()
             with node._lock:
                 ready = node.envelopes.poll()
                 if ready is not None:
                     node._envelope_ready(*ready)
+        on_fold = node.on_input["fold_angle"] if wired else node._on_fold
+        on_airspeed = node.on_input["airspeed"] if wired else node._on_airspeed
+        t_end = time.monotonic() + 120
+        while node.logic.envelope is None and time.monotonic() < t_end:
+            take_envelope()
             time.sleep(0.05)
         if node.logic.envelope is None:
             raise SystemExit("no envelope (run ./scripts/run once to fill the cache)")
@@ -76,8 +84,8 @@ def measure(n: int, gaps=(0.0, 0.01)) -> dict:
                 if gap:
                     time.sleep(gap)
                 t0 = time.perf_counter_ns()
-                node.on_input["fold_angle"](fold, info())
-                node.on_input["airspeed"](air, info())
+                on_fold(fold, info())
+                on_airspeed(air, info())
                 node.flush_inputs()
                 ts.append(time.perf_counter_ns() - t0)
             out["warm" if gap == 0 else "cold"] = [float(x) for x in

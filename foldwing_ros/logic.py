@@ -134,6 +134,15 @@ class InputState:
         self.received += 1
         self.invalid[kind] = self.invalid.get(kind, 0) + 1
 
+    def take(self, value: float, kind: Optional[str], t: int) -> bool:
+        """Accept ``value`` at ``t``, or reject it as ``kind`` unless that is None;
+        True if accepted."""
+        if kind:
+            self.reject(kind, value, t)
+            return False
+        self.accept(value, t)
+        return True
+
     @property
     def invalid_total(self) -> int:
         return sum(self.invalid.values())
@@ -419,30 +428,15 @@ class MonitorLogic:
     # ---- inputs
     def on_fold_angle(self, x: float, t: int) -> bool:
         x = float(x)
-        kind = classify_fold_angle(x)
-        if kind:
-            self.fold.reject(kind, x, t)
-            return False
-        self.fold.accept(x, t)
-        return True
+        return self.fold.take(x, classify_fold_angle(x), t)
 
     def on_airspeed(self, x: float, t: int) -> bool:
         x = float(x)
-        kind = classify_airspeed(x)
-        if kind:
-            self.airspeed.reject(kind, x, t)
-            return False
-        self.airspeed.accept(x, t)
-        return True
+        return self.airspeed.take(x, classify_airspeed(x), t)
 
     def on_command(self, x: float, t: int) -> bool:
         x = float(x)
-        kind = classify_fold_angle(x)
-        if kind:
-            self.command.reject(kind, x, t)
-            return False
-        self.command.accept(x, t)
-        return True
+        return self.command.take(x, classify_fold_angle(x), t)
 
     def on_joint_state(self, names: Sequence[str], positions: Sequence[float], t: int) -> bool:
         """A JointState: the ``fold_joint`` position is a fold-angle input.

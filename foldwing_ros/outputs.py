@@ -55,7 +55,9 @@ class Outputs:
         self.pub = {o.name: node.create_publisher(
             message_class(o.type_name), o.name if o.name.startswith("/") else f"~/{o.name}",
             qos[o.latched]) for o in OUTPUTS}
-        self._type = {self.pub[o.name]: o.type_name for o in OUTPUTS}
+        # (topic, type) of each publisher for the session: rclpy's topic_name costs 3 µs a read
+        self._record_as = {self.pub[o.name]: (self.pub[o.name].topic_name, o.type_name)
+                           for o in OUTPUTS}
         #: the latched topics' names → reliable (the session's QoS metadata)
         self.latched = {self.pub[o.name].topic_name: True for o in OUTPUTS if o.latched}
         # published by the input thread and by the timer: publisher → stamp of the last sent
@@ -89,7 +91,7 @@ class Outputs:
             self.send(pub, msg, t)
         else:
             later.append((pub, msg, t))
-        self.session.write(pub.topic_name, self._type[pub], msg, t)
+        self.session.write(*self._record_as[pub], msg, t)
 
     def send(self, pub, msg, t: int) -> bool:
         """Publish ``msg``, stamped ``t``.  On a shared topic only if no newer message
