@@ -335,7 +335,10 @@ def test_unwritable_directory(setup):
         assert probe.get_parameters("recording.directory")["recording.directory"] == \
             str(s["base"])
         assert probe.wait_for(lambda: probe.check()[0], 10), probe.check()[1]["reason"]
-        assert probe.diag(": recording")[:2] == (0, "not recording")
+        # /diagnostics is volatile: after a slow discovery (2-3 s, one start in six) the
+        # first one can come up to 1/publish_rate after ~/check says OK
+        assert probe.wait_for(lambda: (probe.diag(": recording") or ())[:2] ==
+                              (0, "not recording"), 3), probe.diag(": recording")
         assert mon.poll() is None
     finally:
         probe.feed(None)
