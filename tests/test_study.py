@@ -245,25 +245,35 @@ def test_a_worker_killed_mid_study(cluster, tmp_path):
     with KilledWorker at once, and the study reruns it one point per task (the path
     that isolates a point that kills workers)."""
     addr, workers, allowed = cluster
-    (a, pa), (b, _) = workers.items()
     s = _study({"fold_angle_deg": {"start": 0, "stop": 72, "step": 8}, "k": [0.4, 2.0]},
                chunk_size=2)
     killed = []
+    import psutil                                   # distributed's own dependency
+
+    def cpu(p):
+        t = psutil.Process(p.pid).cpu_times()
+        return t.user + t.system
 
     def progress(done, total):
+        # the victim is the worker computing now: on a loaded machine one worker may take
+        # every task, and killing an idle one would test nothing
         if done >= 4 and not killed:
-            os.kill(pa.pid, signal.SIGKILL)
-            pa.wait()
-            killed.append(done)
+            before = {w: cpu(p) for w, p in workers.items()}
+            time.sleep(0.3)
+            victim = max(workers, key=lambda w: cpu(workers[w]) - before[w])
+            os.kill(workers[victim].pid, signal.SIGKILL)
+            workers[victim].wait()
+            killed.append(victim)
     out = str(tmp_path / "out")
     summary = run_study(s, out, scheduler=addr, progress=progress)
     assert killed and summary.computed == summary.n_points == 20
     assert (summary.split >= 1) == (allowed == 0)
     df = load_results(out)
     assert list(df.point) == list(range(20))                  # each point exactly once
-    assert (df.status == "ok").all() and df.converged.all()
+    assert (df.status == "ok").all() and df.converged.all(), df[df.status != "ok"].reason.tolist()
     assert df.flutter_speed_m_s.between(15, 30).all()
-    assert set(df.worker) == {a, b}                            # both worked; b finished
+    survivor, = set(workers) - set(killed)
+    assert survivor in set(df.worker) <= set(workers)          # the survivor finished it
     # the rows are right whoever computed them: spot-check against flutter()
     for i in (0, 19):
         r = df.iloc[i]
