@@ -15,7 +15,7 @@ evaluates and publishes the three margins.
 * **warm**: back to back, everything in the caches;
 * **cold**: after 10 ms asleep, as at 100 Hz input.  On this shared VM the other
   tenants evict the node's code and data from the caches while it sleeps, and the
-  same Python runs 5-15 times slower (docs/performance.md, session 4).  This is the
+  same Python runs 5-15 times slower (docs/development/node-performance-history.md, session 4).  This is the
   cost the latency target sees.
 
 ``--base REV`` times the node of another revision too (``git archive`` into a temporary
