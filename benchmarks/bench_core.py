@@ -188,12 +188,8 @@ def growth_table(quick):
         sp = np.linspace(0, 60, ns)
         t, lc = timed(lambda: loci(wing, "unsteady", sp, 6))
         print(f"   {6:6d} {ns:7d} {t:9.3f} {lc.steps:6d}")
-    try:
-        from foldwing_ros.envelope import EnvelopeBuild, Grid
-    except ImportError as exc:                      # the core alone is installed
-        print(f"   (envelope build skipped: {exc})")
-        return
-    print("\n   envelope build (the node's, unsteady, 0..60 m/s, 6 modes, 2 workers)")
+    from foldwing_core import EnvelopeBuild, Grid
+    print("\n   envelope build (unsteady, 0..60 m/s, 6 modes, 2 processes)")
     print(f"   {'fold step':>9} {'du':>5} {'points':>7} {'time [s]':>9}")
     grids = [(10.0, 1.0), (5.0, 1.0), (5.0, 0.5)] + ([] if quick else [(2.0, 0.5)])
     for step, du in grids:

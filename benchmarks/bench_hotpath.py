@@ -55,7 +55,7 @@ def measure(n: int, gaps=(0.0, 0.01)) -> dict:
         node.defer_outputs = True                # as under the MonitorRunner
         # in steady flight the exact refinement of (nearly) this state is there, and
         # every input compares with it: put one in, as the timer would
-        from foldwing_ros.envelope import exact_state
+        from foldwing_core import exact_state
         node.logic.on_exact(exact_state(node.logic.envelope, 0.5236, 10.0), node._now())
         fold, air = Float64(data=0.5236), Float64(data=10.0)
         out = {}

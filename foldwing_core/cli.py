@@ -685,7 +685,7 @@ def envelope_figure(bounds: dict, degs, title: str = ""):
     Parameters
     ----------
     bounds : dict
-        aero model → :class:`~foldwing_core.envelope.FlutterBoundary`.
+        aero model → :class:`~foldwing_core.fold_sweep.FlutterBoundary`.
     degs : array_like
         The fold angles in degrees (the boundaries' ψ in the user's unit).
     title : str

@@ -35,12 +35,38 @@ from .params import MAX_POINTS, MAX_SPEED, Wing, check_wing, integer, real
 from .solve import _check_n, _newton, quiet
 from .threads import one_blas_thread
 
-__all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed", "stability"]
+__all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed", "stability",
+           "flutter_intervals", "speed_grid", "NEUTRAL"]
 
 #: |Re η| ≤ NEUTRAL·|η| counts as neutral (the steady model's roots are on the
 #: axis to ~1e-15 relative; genuine growth rates near onset are ≥ 1e-4 relative).
 NEUTRAL = 1e-9
 RTOL = 1e-6
+
+
+def speed_grid(u_max: float, du: float) -> np.ndarray:
+    """Speeds 0, …, ``u_max`` (m/s) in equal steps of at most ``du`` (m/s), as few as that allows.
+
+    The count of steps is ⌈u_max/du⌉ with the ratio's rounding error forgiven
+    (up to 1e-9): 2.1/0.3 is 7.000000000000001 in floating point, and the grid
+    is 8 speeds 0.3 m/s apart, not 9 speeds 0.2625 m/s apart.
+
+    Examples
+    --------
+    >>> speed_grid(2.1, 0.3).round(12).tolist()
+    [0.0, 0.3, 0.6, 0.9, 1.2, 1.5, 1.8, 2.1]
+    >>> len(speed_grid(2.0, 0.3))          # 7 steps of 0.2857 m/s
+    8
+    """
+    return np.linspace(0.0, u_max, max(1, int(math.ceil(u_max / du - 1e-9))) + 1)
+
+
+def flutter_intervals(intervals, unstable_from_zero) -> list:
+    """The unstable intervals that count as flutter, in the order given: an
+    oscillatory onset (frequency > 0), not a mode already unstable from U = 0+.
+    A growing real root (static, through η = 0) is divergence, not flutter."""
+    return [iv for iv in intervals if iv.frequency_onset > 0
+            and not (iv.onset == 0.0 and iv.mode in unstable_from_zero)]
 
 
 @dataclass(frozen=True)
@@ -94,6 +120,13 @@ class FlutterResult:
     flag: str = "ok"
     loci: Loci | None = None
     aero: str = ""
+
+    @property
+    def flutter_interval(self) -> Interval | None:
+        """The first interval that counts as flutter (:func:`flutter_intervals`),
+        whether or not divergence comes first; None if there is none."""
+        ivs = flutter_intervals(self.intervals, self.unstable_from_zero)
+        return ivs[0] if ivs else None
 
 
 def stability(eta, aero) -> np.ndarray:
@@ -378,7 +411,7 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
     model = check_model(aero)
     n_modes = _check_n(n_modes, "n_modes")
     u_max, du = check_grid(u_max, du)
-    speeds = np.linspace(0.0, u_max, int(math.ceil(u_max / du)) + 1)
+    speeds = speed_grid(u_max, du)
 
     def onset_seen(rows):
         # an oscillatory mode just turned unstable (not one unstable from 0+)
@@ -455,9 +488,7 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
             onset_eta[(k, float(onset[0]))] = onset[1]
     # one coalescence destabilises two modes at one speed: the lower mode first
     intervals.sort(key=lambda iv: (float(f"{iv.onset:.6e}"), iv.mode))
-    # a growing real root (static, through η = 0) is divergence, not flutter
-    flutter_ivs = [iv for iv in intervals if iv.frequency_onset > 0
-                   and not (iv.onset == 0.0 and iv.mode in from_zero)]
+    flutter_ivs = flutter_intervals(intervals, from_zero)
     if first_only and not flutter_ivs and speeds[-1] < u_max:
         # the onset that stopped tracking refined to a real root: track it all
         return flutter(wing, aero, u_max, n_modes, du)

@@ -25,11 +25,11 @@ from .brent import brentq
 from .budget import SolverTimeout, budgeted
 from .modes import _signature_near_root, end_states
 from .params import MAX_SPEED, Wing, check_wing, grid, real, short
-from .solve import (SolverError, _check_n, _newton, eigenvalues, quiet,
+from .solve import (SolverError, _check_n, _newton, eigenvalues, quiet, refine_many,
                     still_air_roots)
 from .threads import one_blas_thread
 
-__all__ = ["Loci", "loci", "Tracker"]
+__all__ = ["Loci", "loci", "Tracker", "root_gaps", "refine_near"]
 
 #: Newton iterations per continuation step (see Tracker._try)
 NEWTON_ITER = 25
@@ -67,6 +67,27 @@ class Loci:
         """ζ = -Re η / |η| (positive = stable)."""
         with np.errstate(invalid="ignore", divide="ignore"):
             return -self.eta.real / np.abs(self.eta)
+
+
+def root_gaps(z) -> np.ndarray:
+    """Distance from each root in ``z`` to its nearest (finite) neighbour or its own
+    mirror image z̄ (a real root is its own mirror), at least 1e-6·max|z|; |z| for a
+    lone real root.  How far a root may move in one step before it may be another's.
+
+    Examples
+    --------
+    >>> root_gaps(np.array([1j, 3j, -1 + 1.5j])).round(6).tolist()
+    [1.118034, 1.802776, 1.118034]
+    """
+    z = np.asarray(z, dtype=complex)
+    n = len(z)
+    gaps = np.empty(n)
+    for k in range(n):
+        others = [abs(z[k] - z[j]) for j in range(n) if j != k and np.isfinite(z[j])]
+        if abs(z[k].imag) > 1e-9 * abs(z[k]):       # a real root is its own mirror
+            others.append(2 * abs(z[k].imag))
+        gaps[k] = min(others) if others else abs(z[k])
+    return np.maximum(gaps, 1e-6 * np.nanmax(np.abs(z)))
 
 
 def _mac(a, b):
@@ -169,16 +190,6 @@ class Tracker:
         kink = (real[0] != real[1]) | (real[1] != real[2])
         return np.where(kink, lin, quad)
 
-    def _gaps(self, z):
-        """Distance from each mode to its nearest neighbour or its own mirror image."""
-        n = len(z)
-        gaps = np.empty(n)
-        for k in range(n):
-            others = [abs(z[k] - z[j]) for j in range(n) if j != k and np.isfinite(z[j])]
-            if abs(z[k].imag) > 1e-9 * abs(z[k]):       # a real root is its own mirror
-                others.append(2 * abs(z[k].imag))
-            gaps[k] = min(others) if others else abs(z[k])
-        return np.maximum(gaps, 1e-6 * np.nanmax(np.abs(z)))
 
     def _try(self, U, pred, starts=None, strict=True, base=None):
         """Newton for every mode from ``starts`` — or, given a previous trial
@@ -205,7 +216,7 @@ class Tracker:
         # the signature from the last Newton evaluation, within one step of the root
         for k, q in zip(solve, _signature_near_root(D, S)):
             sig[k] = q
-        gaps = self._gaps(pred)
+        gaps = root_gaps(pred)
         move = np.abs(z - pred)
         # a real root may have an untracked real neighbour (a partner born at
         # η = 0 from the branch cut, or the other root of a split pair): a
@@ -243,7 +254,7 @@ class Tracker:
         real roots (steady: two real s) meet and leave the real axis as
         σ ± iω; then the other way.  The accepted modes are kept."""
         bad = np.nonzero(~trial[2])[0]
-        gaps = self._gaps(pred)
+        gaps = root_gaps(pred)
         # collisions are on the real axis (of η; of s for the steady model)
         # first, where a real-axis restart would only find the untracked
         # real roots again
@@ -425,3 +436,27 @@ def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = 
             speeds, out, conv = speeds[:i + 1], out[:i + 1], conv[:i + 1]
             break
     return Loci(name, speeds, out, conv, tr.steps, tr.halvings, dict(tr.exits))
+
+
+@one_blas_thread
+def refine_near(wing: Wing, aero: str, speed: float, guess, fraction: float = 0.5,
+                maxiter: int = NEWTON_ITER, atol: float = 0.0) -> tuple[np.ndarray, bool]:
+    """Newton from each guess η (rad/s) at ``speed`` (m/s), and whether every root it
+    found is the one near its guess: ``(eta, accepted)``, ``eta`` with Im η ≥ 0.
+
+    Accepted when every Newton converged, each root lies within ``fraction`` of its
+    guess's :func:`root_gaps` (farther, it may be another mode's root) and no two
+    roots coincide (1e-7 relative) — the tracker's rule for one step.  When it is
+    not accepted, track from still air instead (:func:`loci`).  ``atol`` (rad/s)
+    as for :func:`~foldwing_core.solve.refine_many` (for roots through η = 0).
+    """
+    guess = np.asarray(guess, dtype=complex)
+    roots = refine_many(wing, aero, speed, guess, maxiter=maxiter, atol=atol)
+    eta = np.array([r.eta if r.eta.imag >= 0 else r.eta.conjugate() for r in roots])
+    ok = all(r.converged for r in roots) and bool(
+        np.all(np.abs(eta - guess) <= fraction * root_gaps(guess)))
+    for i in range(len(eta)):
+        for j in range(i):
+            if abs(eta[i] - eta[j]) <= 1e-7 * abs(eta[i]):
+                ok = False
+    return eta, ok

@@ -21,7 +21,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .envelope import NEUTRAL, Envelope, ExactFlutter, ExactState
+from foldwing_core import NEUTRAL, Envelope, ExactFlutter, ExactState
 
 __all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "Settings", "InputState",
            "Prediction", "Status", "MonitorLogic", "classify_fold_angle", "classify_airspeed",

@@ -415,7 +415,7 @@ def _build_envelope(wing, aero: str, grid, workers: int):
     it first (OpenBLAS threads, when OPENBLAS_NUM_THREADS is not 1): then that Ctrl-C
     is lost and the replay goes on.  On any exception the workers are stopped."""
     from multiprocessing import resource_tracker
-    from .envelope import EnvelopeBuild
+    from .envelope_service import start_build
     build = None
     main = threading.current_thread() is threading.main_thread()
     if main:
@@ -424,7 +424,7 @@ def _build_envelope(wing, aero: str, grid, workers: int):
         handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         try:
-            build = EnvelopeBuild(wing, aero, grid, workers)
+            build = start_build(wing, aero, grid, workers)
         finally:
             if main:
                 signal.signal(signal.SIGINT, handler)
@@ -447,7 +447,8 @@ class _Envelopes:
         self.sources: list = []
 
     def get(self, key: str, doc: dict):
-        from .envelope import Grid, envelope_key, load_cached, save_cached, wing_from_key
+        from foldwing_core import Grid, envelope_key, wing_from_key
+        from .envelope_service import load_cached, save_cached
         if key in self._by_key:
             return self._by_key[key]
         wing = wing_from_key(doc["wing"])
@@ -478,7 +479,8 @@ def replay(path: str, cache_dir: Optional[str] = None, rebuild: bool = False,
            workers: int = 2, flutter_checks: int = 10, verify_exact: bool = True,
            rtol: float = 1e-9) -> ReplayReport:
     """Replay a session (see module doc); returns the report (``report.ok``)."""
-    from .envelope import default_cache_dir, exact_flutter, exact_state
+    from foldwing_core import exact_flutter, exact_state
+    from .envelope_service import default_cache_dir
     from .logic import LEVEL_NAMES, MonitorLogic, Settings, restore
     from .topics import parse_envelope, parse_exact_flutter, parse_exact_state, status_values
 

@@ -62,12 +62,12 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 import foldwing_core
-from foldwing_core import MODELS
+from foldwing_core import (MODELS, Envelope, EnvelopeBuild, ExactFlutter, ExactState, Grid,
+                           envelope_key, wing_key)
 
 from . import topics as T
-from .envelope import (Envelope, EnvelopeBuild, ExactFlutter, ExactState, Grid,
-                       default_cache_dir, envelope_key, load_cached, load_wing, save_cached,
-                       short, wing_key)
+from .envelope_service import (default_cache_dir, load_cached, load_wing, save_cached, short,
+                               start_build)
 from .logic import (ERROR, OK, STALE, WARN, Mailbox, MonitorLogic, SequenceGaps, Settings,
                     Status, snapshot)
 from .msgdefs import cdr_size
@@ -589,7 +589,7 @@ class FlutterMonitor(Node):
                         f"envelope {key[:12]} being built ({reason}): {len(grid.psi)} fold "
                         f"angles x {len(grid.speeds)} speeds x {grid.n_modes} modes on "
                         f"{workers} processes")
-                    build = EnvelopeBuild(wing, aero, grid, workers, idle=serving)
+                    build = start_build(wing, aero, grid, workers, idle=serving)
                     with self._build_lock:
                         if not current():
                             build.cancel()

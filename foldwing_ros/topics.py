@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from .envelope import Envelope, ExactFlutter, ExactState
+from foldwing_core import Envelope, ExactFlutter, ExactState
 
 __all__ = ["TYPE_OF", "MODES_FIELDS", "ENVELOPE_FIELDS", "EXACT_STATE_FIELDS",
            "EXACT_FLUTTER_FIELDS", "envelope_msg", "modes_msg", "exact_state_msg",

@@ -8,13 +8,13 @@ talks to the child over a pipe (blocking there releases the GIL).
 Per cycle the child computes, at most ``rate`` times a second:
 
 * the exact eigenvalues of the tracked modes at the latest (ψ, U)
-  (:func:`foldwing_ros.envelope.exact_state`, ~2–5 ms by Newton from the
+  (:func:`foldwing_core.envelope.exact_state`, ~2–5 ms by Newton from the
   envelope's guess);
 * when ψ has moved by more than 1e-3 rad since the last one, and at most once
   every ``flutter_period`` seconds, the exact flutter/divergence speed at ψ
-  (:func:`foldwing_ros.envelope.exact_flutter`, ~0.5 s).
+  (:func:`foldwing_core.envelope.exact_flutter`, ~0.5 s).
 
-The child runs at SCHED_IDLE (:func:`foldwing_ros.envelope.background`), so a node
+The child runs at SCHED_IDLE (:func:`foldwing_ros.envelope_service.background`), so a node
 thread that wakes preempts it at once.  A child that dies is restarted (counted in
 :attr:`ExactWorker.restarts`).
 """
@@ -28,7 +28,9 @@ import time
 import traceback
 from typing import Callable, Optional
 
-from .envelope import Envelope, ExactFlutter, ExactState, background, exact_flutter, exact_state
+from foldwing_core import Envelope, ExactFlutter, ExactState, exact_flutter, exact_state
+
+from .envelope_service import background
 
 __all__ = ["ExactWorker"]
 

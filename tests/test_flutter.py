@@ -181,9 +181,9 @@ def test_a_sweep_stops_at_its_first_error(monkeypatch):
     """With a process pool, the first failing angle ends the sweep at once:
     the angles not yet started are cancelled, not waited for (~9 s here)."""
     import time
-    import foldwing_core.envelope as envelope
+    import foldwing_core.fold_sweep as fold_sweep
     from foldwing_core import SolverTimeout
-    monkeypatch.setattr(envelope, "_one", _slow_or_failing)     # forked workers inherit it
+    monkeypatch.setattr(fold_sweep, "_one", _slow_or_failing)     # forked workers inherit it
     t0 = time.monotonic()
     with pytest.raises(SolverTimeout):
         flutter_boundary(presets.duke(), "unsteady", [0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.2],

@@ -11,7 +11,8 @@ import pytest
 pytest.importorskip("mcap")
 
 from foldwing_core import eigenvalues, flutter, loci, presets  # noqa: E402
-from foldwing_ros import envelope as E  # noqa: E402
+from foldwing_core import envelope as E  # noqa: E402
+from foldwing_ros import envelope_service as S  # noqa: E402
 from foldwing_ros.logic import (ERROR, OK, STALE, WARN, MonitorLogic, SequenceGaps,  # noqa: E402
                                 Settings, classify_airspeed, classify_fold_angle, restore,
                                 snapshot)
@@ -23,7 +24,7 @@ S = 1_000_000_000
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
     cache = str(tmp_path_factory.getbasetemp() / "envelope_cache")
-    return E.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=cache)
+    return S.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=cache)
 
 
 def test_envelope_nodes_are_the_core(env):
@@ -148,14 +149,14 @@ def test_cache_key_and_roundtrip(env, tmp_path):
     assert E.envelope_key(presets.duke(), "steady", GRID)[0] != key
     assert E.envelope_key(presets.duke(k=10.0), "unsteady", GRID)[0] != key
     assert E.envelope_key(presets.duke(), "unsteady", E.Grid(10.0, 50.0, 0.5, 4))[0] != key
-    E.save_cached(str(tmp_path), env)
-    back = E.load_cached(str(tmp_path), key)
+    S.save_cached(str(tmp_path), env)
+    back = S.load_cached(str(tmp_path), key)
     np.testing.assert_array_equal(back.eta, env.eta)
-    assert E.load_cached(str(tmp_path), "0" * 64) is None
+    assert S.load_cached(str(tmp_path), "0" * 64) is None
     # a damaged cache file is ignored, not fatal
     path = [p for p in os.listdir(tmp_path) if p.endswith(".npz")][0]
     (tmp_path / path).write_bytes(b"garbage")
-    assert E.load_cached(str(tmp_path), key) is None
+    assert S.load_cached(str(tmp_path), key) is None
 
 
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="needs Linux SCHED_IDLE")
@@ -164,13 +165,13 @@ def test_build_workers_priority(idle):
     """A rebuild beside a serving envelope runs its workers at SCHED_IDLE (a waking
     node thread preempts them at once); a first build at nice +10."""
     import time
-    build = E.EnvelopeBuild(presets.duke(), "unsteady", E.Grid(45.0, 20.0, 1.0, 2), workers=1,
-                            idle=idle)
+    build = S.start_build(presets.duke(), "unsteady", E.Grid(45.0, 20.0, 1.0, 2), workers=1,
+                          idle=idle)
     try:
         t_end = time.monotonic() + 60
         seen = None
         while time.monotonic() < t_end:
-            pids = list(build._pool._processes or {})
+            pids = list(build._sweep._pool._processes or {})
             try:
                 seen = [(os.sched_getscheduler(p), os.getpriority(os.PRIO_PROCESS, p))
                         for p in pids]
@@ -216,19 +217,19 @@ def test_sequence_gaps_several_publishers():
 
 
 def test_load_wing(tmp_path):
-    assert E.load_wing("duke") == presets.duke()
+    assert S.load_wing("duke") == presets.duke()
     from foldwing_core import wingfile
     path = str(tmp_path / "mine.yaml")
     wingfile.save_wing(presets.duke(k=3.0), path)
-    w = E.load_wing(path)
+    w = S.load_wing(path)
     assert E.wing_key(w) == E.wing_key(presets.duke(k=3.0))
     (tmp_path / "bad.yaml").write_text("c: 0.1\n")
     with pytest.raises(ValueError, match="bad.yaml"):
-        E.load_wing(str(tmp_path / "bad.yaml"))
+        S.load_wing(str(tmp_path / "bad.yaml"))
     with pytest.raises(ValueError, match="preset"):
-        E.load_wing("nope")
+        S.load_wing("nope")
     with pytest.raises(ValueError):
-        E.load_wing("/nonexistent/wing.yaml")
+        S.load_wing("/nonexistent/wing.yaml")
 
 
 def test_classification():

@@ -20,7 +20,8 @@ pytest.importorskip("rclpy")
 pytest.importorskip("colcon_core")
 
 from foldwing_core import presets  # noqa: E402
-from foldwing_ros import envelope as E  # noqa: E402
+from foldwing_core import envelope as E  # noqa: E402
+from foldwing_ros import envelope_service as S  # noqa: E402
 from foldwing_ros.testing import TEST_GRID_PARAMS, ros_environment  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -49,7 +50,7 @@ def _wait_line(path, text, timeout):
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
     d = str(tmp_path_factory.getbasetemp() / "envelope_cache")
-    E.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=d)
+    S.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=d)
     return d
 
 

@@ -1,0 +1,153 @@
+"""The node's envelope service: the process plumbing around :mod:`foldwing_core.envelope`.
+
+The envelope itself (grid, data, interpolation, error bound, build, exact
+refinements) is the core's.  Here: where envelopes are cached
+(:func:`default_cache_dir`, :func:`load_cached`, :func:`save_cached`), how the
+node builds one (:func:`start_build`: spawned processes at a lowered priority,
+:func:`background`), and the node's reading of its ``wing`` parameter
+(:func:`load_wing`).  The worker process for the exact refinements is
+:mod:`foldwing_ros.worker`.  Nothing here imports rclpy: the replay tool uses it
+offline.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from typing import Callable, Optional
+
+import numpy as np
+
+from foldwing_core import (Envelope, EnvelopeBuild, Grid, Wing, envelope_key, limit_process,
+                           presets)
+
+__all__ = ["background", "start_build", "build_envelope", "load_cached", "save_cached",
+           "default_cache_dir", "load_wing", "short"]
+
+
+def short(value, limit: int = 60) -> str:
+    """``repr(value)`` in at most ``limit`` characters (… marks a cut): a reason quotes
+    what it was given, never 10 kB of it."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 1] + "…"
+
+
+# --------------------------------------------------------------------------- wings
+def load_wing(spec: str) -> Wing:
+    """A preset name (``duke``, ``goland``) or a path to a YAML/JSON wing file.
+
+    Raises ValueError with a one-line reason.  Wing files need
+    :mod:`foldwing_core.wingfile`; the fold angle in the file is ignored (it is
+    the live input).
+    """
+    spec = str(spec).strip()
+    if not spec:
+        raise ValueError("wing = '' is empty; give a preset name or a wing file path")
+    if spec in presets.PRESETS:
+        return presets.by_name(spec)
+    if spec.lower().endswith((".yaml", ".yml", ".json")) or os.sep in spec:
+        try:
+            from foldwing_core import wingfile
+        except ImportError:                                    # pragma: no cover
+            raise ValueError(f"wing = {short(spec)}: wing files need foldwing_core.wingfile, "
+                             f"which is not installed; use a preset {sorted(presets.PRESETS)}"
+                             ) from None
+        return wingfile.load_wing(spec)
+    raise ValueError(f"wing = {short(spec)} is neither a preset {sorted(presets.PRESETS)} "
+                     f"nor a .yaml/.yml/.json wing file")
+
+
+# --------------------------------------------------------------------------- building
+def background(idle: bool) -> None:                    # pragma: no cover - in the child
+    """Lower this (child) process's CPU priority: the node's inputs and ~/check first.
+
+    ``idle``: SCHED_IDLE where Linux has it.  A node thread that wakes then preempts
+    this process at once; at nice +10 it can still wait out the rest of its time slice
+    (1.4 ms here, docs/performance.md).  The price is that under other full load an
+    idle process gets almost no CPU, so it is used only where an envelope already
+    serves (the exact refinements, a rebuild); a first build runs at nice +10.
+    """
+    limit_process()          # one BLAS thread: it is loaded by now, too late for the variable
+    if idle and hasattr(os, "SCHED_IDLE"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            return
+        except OSError:
+            pass
+    try:
+        os.nice(10)
+    except OSError:
+        pass
+
+
+def start_build(wing: Wing, aero: str, grid: Grid, workers: int = 2, idle: bool = False,
+                on_progress: Optional[Callable[[int, int], None]] = None) -> EnvelopeBuild:
+    """The core's :class:`~foldwing_core.envelope.EnvelopeBuild` in ``workers``
+    spawned processes at a lowered priority (:func:`background`; ``idle``:
+    SCHED_IDLE).  Spawned, not forked, so it is safe to start from a process that
+    runs DDS threads; always in processes (also for one worker), so that the
+    build never takes the caller's own CPU time and :meth:`cancel` stops it."""
+    return EnvelopeBuild(wing, aero, grid, workers, in_process=False, mp_context="spawn",
+                         initializer=background, initargs=(idle,), on_progress=on_progress)
+
+
+def build_envelope(wing: Wing, aero: str, grid: Grid, workers: int = 2,
+                   cache_dir: Optional[str] = None) -> Envelope:
+    """Cached envelope if present, else build (:func:`start_build`) and cache it; blocking."""
+    key, _ = envelope_key(wing, aero, grid)
+    if cache_dir:
+        env = load_cached(cache_dir, key)
+        if env is not None:
+            return env
+    env = start_build(wing, aero, grid, workers).result()
+    if cache_dir:
+        try:
+            save_cached(cache_dir, env)
+        except OSError:
+            pass
+    return env
+
+
+# --------------------------------------------------------------------------- cache
+def default_cache_dir() -> str:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "foldwing", "envelopes")
+
+
+def _cache_path(cache_dir: str, key: str) -> str:
+    return os.path.join(cache_dir, f"envelope_{key[:24]}.npz")
+
+
+def load_cached(cache_dir: str, key: str) -> Optional[Envelope]:
+    """The cached envelope with this key, or None (missing, unreadable or mismatched)."""
+    path = _cache_path(cache_dir, key)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            doc = json.loads(str(z["doc"]))
+            if str(z["key"]) != key:
+                return None
+            arrs = {k: z[k] for k in ("psi", "speeds", "eta", "flutter_speed", "flutter_frequency",
+                                      "flutter_mode", "divergence_speed", "converged")}
+            secs = float(z["build_seconds"])
+    except (OSError, KeyError, ValueError, EOFError):
+        return None
+    return Envelope(key=key, doc=doc, build_seconds=secs, **arrs)
+
+
+def save_cached(cache_dir: str, env: Envelope) -> str:
+    """Write atomically (temp file + rename); returns the path."""
+    os.makedirs(cache_dir, exist_ok=True)
+    path = _cache_path(cache_dir, env.key)
+    fd, tmp = tempfile.mkstemp(dir=cache_dir, suffix=".npz.tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, key=np.array(env.key), doc=np.array(json.dumps(env.doc)),
+                     build_seconds=np.array(env.build_seconds), **env.arrays())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
