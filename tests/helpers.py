@@ -16,12 +16,12 @@ def monitor_setup(tmp_path_factory, tag: str):
     import rclpy
     from foldwing_core import presets
     from foldwing_core import envelope as E
-    from foldwing_ros import envelope_service as S
+    from foldwing_ros import envelope_service as service
     from foldwing_ros.testing import TEST_GRID_PARAMS as P, Probe, ros_environment
     grid = E.Grid(P["envelope.fold_step_deg"], P["envelope.u_max"], P["envelope.speed_step"],
                   P["n_modes"])
     cache = str(tmp_path_factory.getbasetemp() / "envelope_cache")
-    S.build_envelope(presets.duke(), "unsteady", grid, workers=2, cache_dir=cache)
+    service.build_envelope(presets.duke(), "unsteady", grid, workers=2, cache_dir=cache)
     base = tmp_path_factory.mktemp(tag)
     env = ros_environment(str(base / "ros_log"))
     rclpy.init()

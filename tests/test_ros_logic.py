@@ -1,6 +1,6 @@
-"""foldwing_ros without ROS: the envelope against the core, the monitor logic
+"""foldwing_ros without ROS: the envelope cache and build processes, the monitor logic
 (fail-safe rules, hysteresis, invalid-input counting), schemas, the recorder
-and recover on cut files."""
+and recover on cut files.  (The envelope against the core: tests/test_envelope.py.)"""
 import json
 import math
 import os
@@ -10,9 +10,9 @@ import pytest
 
 pytest.importorskip("mcap")
 
-from foldwing_core import eigenvalues, flutter, loci, presets  # noqa: E402
+from foldwing_core import presets  # noqa: E402
 from foldwing_core import envelope as E  # noqa: E402
-from foldwing_ros import envelope_service as S  # noqa: E402
+from foldwing_ros import envelope_service as service  # noqa: E402
 from foldwing_ros.logic import (ERROR, OK, STALE, WARN, MonitorLogic, SequenceGaps,  # noqa: E402
                                 Settings, classify_airspeed, classify_fold_angle, restore,
                                 snapshot)
@@ -24,59 +24,7 @@ S = 1_000_000_000
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
     cache = str(tmp_path_factory.getbasetemp() / "envelope_cache")
-    return S.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=cache)
-
-
-def test_envelope_nodes_are_the_core(env):
-    """At grid nodes the envelope is the core: flutter() speeds and tracked loci."""
-    for i in (0, 2, 4):
-        psi = float(env.psi[i])
-        r = flutter(presets.duke(psi), "unsteady", u_max=50.0, n_modes=4, du=0.5)
-        assert env.flutter_speed[i] == pytest.approx(r.flutter_speed, rel=1e-12)
-        assert env.flutter_at(psi).flutter_speed == pytest.approx(r.flutter_speed, rel=1e-12)
-        lc = loci(presets.duke(psi), "unsteady", env.speeds, 4)
-        zeta, freq, eta = env.modes_at(psi, 20.0)
-        k = int(np.searchsorted(env.speeds, 20.0))
-        np.testing.assert_allclose(eta, lc.eta[k], rtol=1e-12)
-        np.testing.assert_allclose(zeta, lc.damping_ratio[k], rtol=1e-10, atol=1e-15)
-
-
-def test_envelope_between_nodes_within_bound(env):
-    """Off-grid: interpolated ζ and U_crit within the bounds measured for this
-    (coarse, 15°) grid; the exact refinement equals the core's global search."""
-    psi, U = math.radians(37.0), 17.3
-    wing = presets.duke(psi)
-    ex = E.exact_state(env, psi, U)
-    assert ex.converged
-    ref = eigenvalues(wing, "unsteady", U, n=4)
-    for e in ex.eta:
-        assert np.min(np.abs(ref - e)) <= 1e-8 * abs(e)
-    zeta, _, _ = env.modes_at(psi, U)
-    assert abs(zeta.min() - ex.zeta.min()) < 0.015
-    crit = env.flutter_at(psi)
-    exf = E.exact_flutter(env, psi)
-    assert crit.speed <= exf.critical_speed + 0.5
-
-
-def test_damping_at_is_the_least_of_modes_at(env):
-    """The per-input damping margin (plain Python) is modes_at's least ζ and its mode,
-    bit for bit, inside and outside the grid (clamped), and NaN where modes_at has one."""
-    rng = np.random.default_rng(7)
-    pts = list(zip(rng.uniform(-0.2, env.psi[-1] + 0.2, 400), rng.uniform(-5, env.u_max + 5, 400)))
-    pts += [(float(p), float(u)) for p in env.psi for u in (0.0, 20.0, env.u_max)]
-    for psi, U in pts:
-        zeta, _, _ = env.modes_at(psi, U, with_eta=False)
-        k = int(np.argmin(zeta))
-        assert env.damping_at(psi, U) == (float(zeta[k]), k)
-    eta = env.eta.copy()
-    eta[1, 10, 2] = np.nan
-    bad = E.Envelope(key="nan", doc=env.doc, psi=env.psi, speeds=env.speeds, eta=eta,
-                     flutter_speed=env.flutter_speed, flutter_frequency=env.flutter_frequency,
-                     flutter_mode=env.flutter_mode, divergence_speed=env.divergence_speed,
-                     converged=env.converged)
-    z, k = bad.damping_at(float(env.psi[1]), float(env.speeds[10]))
-    zeta, _, _ = bad.modes_at(float(env.psi[1]), float(env.speeds[10]), with_eta=False)
-    assert math.isnan(z) and k == int(np.argmin(zeta)) == 2
+    return service.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=cache)
 
 
 def test_status_mode_arrays_on_demand(env):
@@ -93,16 +41,6 @@ def test_status_mode_arrays_on_demand(env):
     np.testing.assert_array_equal(st.mode_zeta, zeta)
     np.testing.assert_array_equal(st.mode_freq, freq)
     assert st.damping_margin == zeta.min() and st.damping_mode == int(np.argmin(zeta))
-
-
-def test_exact_state_least_damping_is_computed_once(env):
-    """ExactState.zeta_min (read at every input near the refined state) is its least ζ,
-    survives the pipe from the child (pickle) and is NaN without modes."""
-    import pickle
-    ex = E.exact_state(env, math.radians(37.0), 17.3)
-    assert ex.zeta_min == float(ex.zeta.min())
-    assert pickle.loads(pickle.dumps(ex)).zeta_min == ex.zeta_min
-    assert math.isnan(E.ExactState(0.0, 0.0, np.zeros(0, complex), False, "newton", 0.0).zeta_min)
 
 
 def test_exact_worker_survives_a_failed_start(env, monkeypatch):
@@ -143,20 +81,18 @@ def test_exact_worker_survives_a_failed_start(env, monkeypatch):
         w.stop()
 
 
-def test_cache_key_and_roundtrip(env, tmp_path):
-    key, doc = E.envelope_key(presets.duke(), "unsteady", GRID)
-    assert key == env.key and doc["core_version"] and doc["core_source"]
-    assert E.envelope_key(presets.duke(), "steady", GRID)[0] != key
-    assert E.envelope_key(presets.duke(k=10.0), "unsteady", GRID)[0] != key
-    assert E.envelope_key(presets.duke(), "unsteady", E.Grid(10.0, 50.0, 0.5, 4))[0] != key
-    S.save_cached(str(tmp_path), env)
-    back = S.load_cached(str(tmp_path), key)
+def test_cache_roundtrip(env, tmp_path):
+    """(The key itself: tests/test_envelope.py.)"""
+    key, _ = E.envelope_key(presets.duke(), "unsteady", GRID)
+    assert key == env.key
+    service.save_cached(str(tmp_path), env)
+    back = service.load_cached(str(tmp_path), key)
     np.testing.assert_array_equal(back.eta, env.eta)
-    assert S.load_cached(str(tmp_path), "0" * 64) is None
+    assert service.load_cached(str(tmp_path), "0" * 64) is None
     # a damaged cache file is ignored, not fatal
     path = [p for p in os.listdir(tmp_path) if p.endswith(".npz")][0]
     (tmp_path / path).write_bytes(b"garbage")
-    assert S.load_cached(str(tmp_path), key) is None
+    assert service.load_cached(str(tmp_path), key) is None
 
 
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="needs Linux SCHED_IDLE")
@@ -165,7 +101,7 @@ def test_build_workers_priority(idle):
     """A rebuild beside a serving envelope runs its workers at SCHED_IDLE (a waking
     node thread preempts them at once); a first build at nice +10."""
     import time
-    build = S.start_build(presets.duke(), "unsteady", E.Grid(45.0, 20.0, 1.0, 2), workers=1,
+    build = service.start_build(presets.duke(), "unsteady", E.Grid(45.0, 20.0, 1.0, 2), workers=1,
                           idle=idle)
     try:
         t_end = time.monotonic() + 60
@@ -217,19 +153,19 @@ def test_sequence_gaps_several_publishers():
 
 
 def test_load_wing(tmp_path):
-    assert S.load_wing("duke") == presets.duke()
+    assert service.load_wing("duke") == presets.duke()
     from foldwing_core import wingfile
     path = str(tmp_path / "mine.yaml")
     wingfile.save_wing(presets.duke(k=3.0), path)
-    w = S.load_wing(path)
+    w = service.load_wing(path)
     assert E.wing_key(w) == E.wing_key(presets.duke(k=3.0))
     (tmp_path / "bad.yaml").write_text("c: 0.1\n")
     with pytest.raises(ValueError, match="bad.yaml"):
-        S.load_wing(str(tmp_path / "bad.yaml"))
+        service.load_wing(str(tmp_path / "bad.yaml"))
     with pytest.raises(ValueError, match="preset"):
-        S.load_wing("nope")
+        service.load_wing("nope")
     with pytest.raises(ValueError):
-        S.load_wing("/nonexistent/wing.yaml")
+        service.load_wing("/nonexistent/wing.yaml")
 
 
 def test_classification():

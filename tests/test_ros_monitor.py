@@ -18,7 +18,7 @@ rclpy = pytest.importorskip("rclpy")
 
 from foldwing_core import eigenvalues, flutter, presets  # noqa: E402
 from foldwing_core import envelope as E  # noqa: E402
-from foldwing_ros import envelope_service as S  # noqa: E402
+from foldwing_ros import envelope_service as service  # noqa: E402
 from foldwing_ros.testing import TEST_GRID_PARAMS, Probe  # noqa: E402
 
 GRID = E.Grid(TEST_GRID_PARAMS["envelope.fold_step_deg"], TEST_GRID_PARAMS["envelope.u_max"],
@@ -33,7 +33,7 @@ CHECK_KEYS = {"safe", "level", "reason", "warning", "fold_angle_rad", "airspeed_
 @pytest.fixture(scope="module")
 def cache_dir(tmp_path_factory):
     d = str(tmp_path_factory.getbasetemp() / "envelope_cache")
-    S.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=d)
+    service.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=d)
     return d
 
 
@@ -339,9 +339,9 @@ def test_no_ok_from_a_superseded_envelope(node, probe, cache_dir):
     then 30 ms later quasi_steady (not cached: built).  ~/check is never OK with the
     steady envelope while the quasi-steady one is awaited (WARN, naming both).  The
     quasi-steady model calls this state unstable: once its envelope is in, ERROR."""
-    steady = S.build_envelope(presets.duke(), "steady", GRID, workers=2, cache_dir=cache_dir)
+    steady = service.build_envelope(presets.duke(), "steady", GRID, workers=2, cache_dir=cache_dir)
     quasi_key, _ = E.envelope_key(presets.duke(), "quasi_steady", GRID)
-    assert S.load_cached(cache_dir, quasi_key) is None
+    assert service.load_cached(cache_dir, quasi_key) is None
     state = (math.radians(30), 10.0)
     settle(probe, *state)
     assert probe.check()[0]

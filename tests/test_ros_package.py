@@ -21,7 +21,7 @@ pytest.importorskip("colcon_core")
 
 from foldwing_core import presets  # noqa: E402
 from foldwing_core import envelope as E  # noqa: E402
-from foldwing_ros import envelope_service as S  # noqa: E402
+from foldwing_ros import envelope_service as service  # noqa: E402
 from foldwing_ros.testing import TEST_GRID_PARAMS, ros_environment  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -50,7 +50,7 @@ def _wait_line(path, text, timeout):
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
     d = str(tmp_path_factory.getbasetemp() / "envelope_cache")
-    S.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=d)
+    service.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=d)
     return d
 
 
