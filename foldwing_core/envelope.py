@@ -553,26 +553,3 @@ def measure_error(env: Envelope, psi_cells=None) -> dict:
                                          float(np.abs(f_i - eta.imag / (2 * math.pi)).max()))
             out["points"] += 1
     return out
-
-
-if __name__ == "__main__":                                       # pragma: no cover
-    import argparse
-    ap = argparse.ArgumentParser(description="build an envelope (of a preset wing) and measure its interpolation error")
-    ap.add_argument("--wing", default="duke")
-    ap.add_argument("--aero", default="unsteady")
-    ap.add_argument("--fold-step", type=float, default=2.0)
-    ap.add_argument("--u-max", type=float, default=60.0)
-    ap.add_argument("--du", type=float, default=0.5)
-    ap.add_argument("--n-modes", type=int, default=6)
-    ap.add_argument("--processes", type=int, default=2)
-    ap.add_argument("--measure", action="store_true")
-    a = ap.parse_args()
-    grid = Grid(a.fold_step, a.u_max, a.du, a.n_modes)
-    t = time.monotonic()
-    from .presets import by_name
-    e = build_envelope(by_name(a.wing), a.aero, grid, a.processes)
-    print(f"envelope {e.key[:12]}: {len(e.psi)} fold angles x {len(e.speeds)} speeds x "
-          f"{e.n_modes} modes, built in {e.build_seconds:.1f} s (this call {time.monotonic() - t:.2f} s)")
-    if a.measure:
-        t = time.monotonic()
-        print(json.dumps(measure_error(e), indent=1), f"({time.monotonic() - t:.0f} s)")

@@ -35,6 +35,7 @@ mismatch (with a report), 2 when the file cannot be replayed.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -469,6 +470,10 @@ class _Envelopes:
                     pass
         note = "" if now_key == key else (f" (recorded with core {doc.get('core_version')}; "
                                           f"rebuilt with this core: key {now_key[:12]})")
+        if now_key != key:
+            # this core's envelope of the recorded document, under the key the session
+            # names it by (the diagnostics' envelope value; the note gives the new key)
+            env = dataclasses.replace(env, key=key)
         self.sources.append(f"{key[:12]} {doc['aero']} ψ step {grid.fold_step_deg:g}° "
                             f"[{src}]{note}")
         self._by_key[key] = env

@@ -95,6 +95,24 @@ def test_cache_roundtrip(env, tmp_path):
     assert service.load_cached(str(tmp_path), key) is None
 
 
+def test_replay_serves_a_rebuilt_envelope_under_its_recorded_key(tmp_path):
+    """A session recorded with another core names its envelope by a key this core does
+    not make (the key hashes the core's source): replay rebuilds it from the recorded
+    document and serves it under the recorded key, so that the diagnostics' envelope
+    value compares equal; the new key is in the report's note."""
+    from foldwing_ros.mcap_tools import _Envelopes
+    grid = E.Grid(45.0, 20.0, 1.0, 2)
+    key, doc = E.envelope_key(presets.duke(), "unsteady", grid)
+    old = "0123456789ab" + key[12:]
+    envs = _Envelopes(str(tmp_path), rebuild=False, workers=1)
+    env = envs.get(old, doc)
+    assert env.key == old and f"key {key[:12]}" in envs.sources[0]
+    same = E.build_envelope(presets.duke(), "unsteady", grid)
+    for name, v in same.arrays().items():
+        np.testing.assert_array_equal(env.arrays()[name], v, err_msg=name)
+    assert service.load_cached(str(tmp_path), key) is not None     # cached under its own
+
+
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="needs Linux SCHED_IDLE")
 @pytest.mark.parametrize("idle", [True, False])
 def test_build_workers_priority(idle):
