@@ -417,7 +417,23 @@ class EnvelopeBuild:
 @one_blas_thread
 def build_envelope(wing: Wing, aero: str, grid: Grid, processes: int = 1) -> Envelope:
     """The envelope of ``wing`` with model ``aero`` on ``grid``, blocking
-    (:class:`EnvelopeBuild`)."""
+    (:class:`EnvelopeBuild`; ``processes`` > 1: a process pool).
+
+    Examples
+    --------
+    >>> from foldwing_core import presets
+    >>> env = build_envelope(presets.duke(), "unsteady", Grid(45.0, 30.0, 1.0, 3))
+    >>> len(env.psi), len(env.speeds), env.n_modes        # 0, 45, 90°; 0…30 m/s
+    (3, 31, 3)
+    >>> env.flutter_speed.round(2).tolist()               # m/s, nan = none up to u_max
+    [29.33, 21.84, nan]
+    >>> c = env.flutter_at(math.radians(45.0))   # the lower of 21.84 and the ζ crossing
+    >>> c.kind, round(c.speed, 2), c.mode
+    ('flutter', 21.82, 1)
+    >>> zeta, mode = env.damping_at(math.radians(45.0), 10.0)   # least ζ, bilinear
+    >>> round(zeta, 4), mode
+    (0.0046, 1)
+    """
     return EnvelopeBuild(wing, aero, grid, processes).result()
 
 
