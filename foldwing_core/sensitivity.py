@@ -220,11 +220,9 @@ def _polish(wing, aero, omega, U, coalescence, steps=8):
 
 def _flutter_point(res: FlutterResult):
     """(U, ω, mode) of the first flutter onset of ``res``, or None."""
-    ivs = [iv for iv in res.intervals if iv.frequency_onset > 0
-           and not (iv.onset == 0.0 and iv.mode in res.unstable_from_zero)]
-    if not ivs or not math.isfinite(res.flutter_speed):
+    iv = res.flutter_interval
+    if iv is None or not math.isfinite(res.flutter_speed):
         return None
-    iv = ivs[0]
     omega = res.eta.imag if res.kind == "flutter" else 2 * math.pi * iv.frequency_onset
     return iv.onset, float(omega), iv.mode
 
