@@ -94,10 +94,11 @@ def fig7_case(step):
 def envelope_case():
     """The node's default envelope (46 fold angles x 121 speeds x 6 modes,
     unsteady, 2 spawned workers), built cold: new processes, no cache."""
-    from foldwing_ros.envelope import EnvelopeBuild, Grid
+    from foldwing_core import Grid
+    from foldwing_ros.envelope_service import start_build
     g = Grid()
     t = time.perf_counter()
-    env = EnvelopeBuild(presets.duke(), "unsteady", g, 2).result()
+    env = start_build(presets.duke(), "unsteady", g, 2).result()
     t = time.perf_counter() - t
     n = len(g.psi) * len(g.speeds)
     return (f"envelope build, default grid ({len(g.psi)} x {len(g.speeds)} x {g.n_modes}), cold",
