@@ -68,10 +68,10 @@ class Sweep:
     ``processes`` > 1 spreads the angles over a process pool (each angle is
     independent; the pool starts its workers here); otherwise they run in this
     process, in :meth:`result`.  ``in_process`` overrides that choice (False: a
-    pool of ``processes`` workers, even of one).  For the pool: ``mp_context`` (e.g. ``"spawn"``,
-    safe from a process that runs other threads; None = the platform's default),
-    ``initializer(*initargs)`` run in each worker first (e.g. to lower its
-    priority).  ``on_progress(done, total)`` is called as angles finish (from a
+    pool of ``processes`` workers, even of one).  For the pool: ``mp_context``
+    (e.g. ``"spawn"``, safe from a process that runs other threads; None = the
+    platform's default), ``initializer(*initargs)`` run in each worker after
+    the library's own start (one BLAS thread), e.g. to lower its priority.  ``on_progress(done, total)`` is called as angles finish (from a
     pool thread when there is a pool).  The other arguments are flutter()'s.
     """
 
