@@ -71,8 +71,9 @@ class Sweep:
     pool of ``processes`` workers, even of one).  For the pool: ``mp_context``
     (e.g. ``"spawn"``, safe from a process that runs other threads; None = the
     platform's default), ``initializer(*initargs)`` run in each worker after
-    the library's own start (one BLAS thread), e.g. to lower its priority.  ``on_progress(done, total)`` is called as angles finish (from a
-    pool thread when there is a pool).  The other arguments are flutter()'s.
+    the library's own start (one BLAS thread), e.g. to lower its priority.
+    ``on_progress(done, total)`` is called as angles finish (from a pool thread
+    when there is a pool).  The other arguments are flutter()'s.
     """
 
     def __init__(self, wing: Wing, aero: str, fold_angles, u_max: float = 100.0,
