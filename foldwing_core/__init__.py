@@ -7,12 +7,12 @@ with the printed typos corrected (docs/model.md).  Public API::
         flutter, mode_shape, flutter_boundary, Grid, build_envelope
 
 ``aero`` is a model name (:data:`MODELS`) or an :class:`AeroModel`.  What the ROS
-package needs from the core is exported here (``entry``: how a command line ends);
-foldwing_ros imports nothing else.
+package needs from the core is exported here (``entry``: how a command line ends;
+``wingfile``: wing files), and it imports nothing else.
 """
 __version__ = "0.1.0"
 
-from . import entry, presets
+from . import entry, presets, wingfile
 from .aero import MODELS, AeroModel, check_model, theodorsen
 from .flutter import NEUTRAL, FlutterResult, Interval, divergence_speed, flutter, stability
 from .fold_sweep import FlutterBoundary, Sweep, flutter_boundary
@@ -23,13 +23,11 @@ from .envelope import (Critical, Envelope, EnvelopeBuild, ExactFlutter, ExactSta
 from .modes import ModeShape, mode_shape
 from .params import Wing, from_plate
 from .solve import SolverError, SolverTimeout, eigenvalues, natural_frequencies, residual
-from .threads import limit_process
 
-__all__ = ["presets", "entry", "MODELS", "AeroModel", "check_model", "theodorsen", "Wing",
+__all__ = ["presets", "entry", "wingfile", "MODELS", "AeroModel", "check_model", "theodorsen", "Wing",
            "from_plate", "natural_frequencies", "eigenvalues", "loci", "Loci", "flutter",
            "FlutterResult", "Interval", "divergence_speed", "stability", "NEUTRAL",
            "mode_shape", "ModeShape", "flutter_boundary", "FlutterBoundary", "Sweep", "Grid",
            "Envelope", "Critical", "EnvelopeBuild", "build_envelope", "envelope_key",
            "wing_key", "wing_from_key", "exact_state", "exact_flutter", "ExactState",
-           "ExactFlutter", "SolverError", "SolverTimeout", "residual", "limit_process",
-           "__version__"]
+           "ExactFlutter", "SolverError", "SolverTimeout", "residual", "__version__"]

@@ -18,7 +18,7 @@ state on request (:func:`exact_state`, :func:`exact_flutter`).
 :class:`EnvelopeBuild` computes one on :class:`~foldwing_core.fold_sweep.Sweep`
 (one flutter() per fold angle, in a process pool or in this process).  Where
 an envelope is cached and which processes build it is the caller's business
-(the ROS node: :mod:`foldwing_ros.envelope_service`).
+(the ROS node's envelope service).
 """
 from __future__ import annotations
 
@@ -64,14 +64,48 @@ def _jsonable(x):
 
 
 def wing_key(wing: Wing) -> dict:
-    """The wing's fields without ψ (the envelope spans all ψ), JSON-safe."""
+    """The wing's fields without ψ (the envelope spans all ψ), JSON-safe.
+
+    Parameters
+    ----------
+    wing : Wing
+
+    Returns
+    -------
+    dict
+        Field name → float (SI), sorted; inf and nan as the strings 'inf', 'nan'.
+
+    Examples
+    --------
+    >>> from foldwing_core import presets
+    >>> key = wing_key(presets.duke())
+    >>> len(key), "psi" in key, wing_from_key(key) == presets.duke(0.0)
+    (11, False, True)
+    """
     d = wing.to_dict()
     d.pop("psi", None)
     return {k: _jsonable(float(v)) for k, v in sorted(d.items())}
 
 
 def wing_from_key(d: dict) -> Wing:
-    """Inverse of :func:`wing_key` (ψ = 0)."""
+    """Inverse of :func:`wing_key` (ψ = 0).
+
+    Parameters
+    ----------
+    d : dict
+        As :func:`wing_key` returns it.
+
+    Returns
+    -------
+    Wing
+        With fold angle 0.
+
+    Examples
+    --------
+    >>> from foldwing_core import presets
+    >>> wing_from_key(wing_key(presets.duke(0.5))) == presets.duke(0.0)
+    True
+    """
     return Wing(**{k: float(v) for k, v in d.items()})
 
 
@@ -126,7 +160,28 @@ def core_source_hash() -> str:
 
 def envelope_key(wing: Wing, aero: str, grid: Grid) -> tuple[str, dict]:
     """(sha256 hex, the JSON document hashed): wing, model, grid, core version
-    and a hash of the core's source."""
+    and a hash of the core's source.
+
+    Parameters
+    ----------
+    wing : Wing
+        Its fold angle is not part of the key.
+    aero : str
+        A model name.
+    grid : Grid
+
+    Returns
+    -------
+    (str, dict)
+        The key (64 hex digits) and the document it hashes.
+
+    Examples
+    --------
+    >>> from foldwing_core import presets
+    >>> key, doc = envelope_key(presets.duke(), "unsteady", Grid())
+    >>> len(key), sorted(doc)
+    (64, ['aero', 'core_source', 'core_version', 'format', 'grid', 'wing'])
+    """
     doc = {"format": FORMAT, "core_version": __version__,
            "core_source": core_source_hash(),
            "wing": wing_key(wing), "aero": aero, "grid": dataclasses.asdict(grid)}
@@ -419,6 +474,19 @@ def build_envelope(wing: Wing, aero: str, grid: Grid, processes: int = 1) -> Env
     """The envelope of ``wing`` with model ``aero`` on ``grid``, blocking
     (:class:`EnvelopeBuild`; ``processes`` > 1: a process pool).
 
+    Parameters
+    ----------
+    wing : Wing
+        Its fold angle is replaced by each of the grid's.
+    aero : {"steady", "quasi_steady", "unsteady"} or AeroModel
+    grid : Grid
+    processes : int
+        Worker processes (1: this process).
+
+    Returns
+    -------
+    Envelope
+
     Examples
     --------
     >>> from foldwing_core import presets
@@ -476,6 +544,27 @@ def exact_state(env: Envelope, psi: float, speed: float) -> ExactState:
     guess); if that is not accepted, the modes are tracked from still air to U
     instead (:func:`~foldwing_core.loci.loci` on the envelope's speed step,
     ~0.1–0.4 s).
+
+    Parameters
+    ----------
+    env : Envelope
+    psi : float
+        Fold angle ψ, rad.
+    speed : float
+        Airspeed U, m/s.
+
+    Returns
+    -------
+    ExactState
+        η of the ``env.n_modes`` tracked modes, rad/s, and how they were found.
+
+    Examples
+    --------
+    >>> from foldwing_core import presets
+    >>> env = build_envelope(presets.duke(), "unsteady", Grid(45.0, 30.0, 1.0, 3))
+    >>> ex = exact_state(env, math.radians(30.0), 12.0)
+    >>> ex.method, ex.converged, round(ex.zeta_min, 5)
+    ('newton', True, 0.01087)
     """
     t0 = time.perf_counter()
     wing = env.wing(psi)
@@ -511,7 +600,27 @@ class ExactFlutter:
 
 @one_blas_thread
 def exact_flutter(env: Envelope, psi: float) -> ExactFlutter:
-    """The exact first instability at fold angle ψ (rad): flutter() on the envelope's grid."""
+    """The exact first instability at fold angle ψ (rad): flutter() on the envelope's grid.
+
+    Parameters
+    ----------
+    env : Envelope
+    psi : float
+        Fold angle ψ, rad.
+
+    Returns
+    -------
+    ExactFlutter
+        Flutter and divergence speeds (m/s, inf = none up to u_max), frequency, mode.
+
+    Examples
+    --------
+    >>> from foldwing_core import presets
+    >>> env = build_envelope(presets.duke(), "unsteady", Grid(45.0, 30.0, 1.0, 3))
+    >>> ex = exact_flutter(env, math.radians(30.0))
+    >>> round(ex.flutter_speed, 2), round(ex.flutter_frequency, 2), ex.mode, ex.divergence_speed
+    (24.78, 18.49, 1, inf)
+    """
     t0 = time.perf_counter()
     g = env.grid
     c = _column(flutter(env.wing(psi), env.aero, u_max=g.u_max, n_modes=g.n_modes, du=g.du))

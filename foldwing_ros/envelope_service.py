@@ -18,8 +18,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from foldwing_core import (Envelope, EnvelopeBuild, Grid, Wing, envelope_key, limit_process,
-                           presets)
+import foldwing_core
+from foldwing_core import Envelope, EnvelopeBuild, Grid, Wing, envelope_key, presets
 
 __all__ = ["background", "start_build", "build_envelope", "load_cached", "save_cached",
            "default_cache_dir", "load_wing", "short"]
@@ -67,7 +67,8 @@ def background(idle: bool) -> None:                    # pragma: no cover - in t
     idle process gets almost no CPU, so it is used only where an envelope already
     serves (the exact refinements, a rebuild); a first build runs at nice +10.
     """
-    limit_process()          # one BLAS thread: it is loaded by now, too late for the variable
+    # one BLAS thread: BLAS is loaded by now, so OPENBLAS_NUM_THREADS would be too late
+    foldwing_core.threads.limit_process()
     if idle and hasattr(os, "SCHED_IDLE"):
         try:
             os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))

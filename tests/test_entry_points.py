@@ -13,8 +13,8 @@ import foldwing_core
 from foldwing_core import cli
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-#: foldwing_ros/envelope.py is being moved into the core (issue 16, branch core-envelope)
-MOVING = {"envelope.py"}
+#: none: the envelope moved into the core (foldwing_ros/envelope_service.py is plumbing)
+MOVING: set = set()
 
 
 def test_the_core_never_names_the_ros_package():

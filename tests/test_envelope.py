@@ -6,8 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from foldwing_core import (Interval, build_envelope, eigenvalues, envelope_key, flutter,
-                           flutter_intervals, loci, measure_error, presets, speed_grid)
+from foldwing_core import (Interval, build_envelope, eigenvalues, envelope_key, flutter, loci,
+                           presets)
+from foldwing_core.envelope import measure_error
+from foldwing_core.flutter import flutter_intervals, speed_grid
 from foldwing_core import envelope as E
 
 GRID = E.Grid(15.0, 50.0, 0.5, 4)
