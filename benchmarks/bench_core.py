@@ -94,10 +94,11 @@ def fig7_case(step):
 def envelope_case():
     """The node's default envelope (46 fold angles x 121 speeds x 6 modes,
     unsteady, 2 spawned workers), built cold: new processes, no cache."""
-    from foldwing_ros.envelope import EnvelopeBuild, Grid
+    from foldwing_core import Grid
+    from foldwing_ros.envelope import start_build
     g = Grid()
     t = time.perf_counter()
-    env = EnvelopeBuild(presets.duke(), "unsteady", g, 2).result()
+    env = start_build(presets.duke(), "unsteady", g, 2).result()
     t = time.perf_counter() - t
     n = len(g.psi) * len(g.speeds)
     return (f"envelope build, default grid ({len(g.psi)} x {len(g.speeds)} x {g.n_modes}), cold",
@@ -188,12 +189,8 @@ def growth_table(quick):
         sp = np.linspace(0, 60, ns)
         t, lc = timed(lambda: loci(wing, "unsteady", sp, 6))
         print(f"   {6:6d} {ns:7d} {t:9.3f} {lc.steps:6d}")
-    try:
-        from foldwing_ros.envelope import EnvelopeBuild, Grid
-    except ImportError as exc:                      # the core alone is installed
-        print(f"   (envelope build skipped: {exc})")
-        return
-    print("\n   envelope build (the node's, unsteady, 0..60 m/s, 6 modes, 2 workers)")
+    from foldwing_core import EnvelopeBuild, Grid
+    print("\n   envelope build (unsteady, 0..60 m/s, 6 modes, 2 processes)")
     print(f"   {'fold step':>9} {'du':>5} {'points':>7} {'time [s]':>9}")
     grids = [(10.0, 1.0), (5.0, 1.0), (5.0, 0.5)] + ([] if quick else [(2.0, 0.5)])
     for step, du in grids:

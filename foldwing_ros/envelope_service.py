@@ -16,8 +16,9 @@ import threading
 import time
 from typing import Callable, Optional
 
-from .envelope import (Envelope, EnvelopeBuild, Grid, default_cache_dir, envelope_key,
-                       load_cached, load_wing, save_cached)
+from foldwing_core import Envelope, EnvelopeBuild, Grid, envelope_key
+
+from .envelope import default_cache_dir, load_cached, load_wing, save_cached, start_build
 from .logic import Mailbox, MonitorLogic
 
 __all__ = ["EnvelopeService", "envelope_label"]
@@ -116,7 +117,7 @@ class EnvelopeService:
                     self.changed()
 
     def _build_one(self, gen, wing, aero, grid, workers, serving) -> Optional[Envelope]:
-        build = EnvelopeBuild(wing, aero, grid, workers, idle=serving)
+        build = start_build(wing, aero, grid, workers, idle=serving)
         with self._build_lock:
             if not self._current(gen):
                 build.cancel()

@@ -22,7 +22,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .envelope import NEUTRAL, Envelope, ExactFlutter, ExactState
+from foldwing_core import NEUTRAL, Envelope, ExactFlutter, ExactState
+
 from .inputs import INPUTS
 from .parameters import Settings
 

@@ -35,6 +35,7 @@ mismatch (with a report), 2 when the file cannot be replayed.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -415,7 +416,7 @@ def _build_envelope(wing, aero: str, grid, workers: int):
     it first (OpenBLAS threads, when OPENBLAS_NUM_THREADS is not 1): then that Ctrl-C
     is lost and the replay goes on.  On any exception the workers are stopped."""
     from multiprocessing import resource_tracker
-    from .envelope import EnvelopeBuild
+    from .envelope import start_build
     build = None
     main = threading.current_thread() is threading.main_thread()
     if main:
@@ -424,7 +425,7 @@ def _build_envelope(wing, aero: str, grid, workers: int):
         handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         try:
-            build = EnvelopeBuild(wing, aero, grid, workers)
+            build = start_build(wing, aero, grid, workers)
         finally:
             if main:
                 signal.signal(signal.SIGINT, handler)
@@ -447,7 +448,8 @@ class _Envelopes:
         self.sources: list = []
 
     def get(self, key: str, doc: dict):
-        from .envelope import Grid, envelope_key, load_cached, save_cached, wing_from_key
+        from foldwing_core import Grid, envelope_key, wing_from_key
+        from .envelope import load_cached, save_cached
         if key in self._by_key:
             return self._by_key[key]
         wing = wing_from_key(doc["wing"])
@@ -468,6 +470,10 @@ class _Envelopes:
                     pass
         note = "" if now_key == key else (f" (recorded with core {doc.get('core_version')}; "
                                           f"rebuilt with this core: key {now_key[:12]})")
+        if now_key != key:
+            # this core's envelope of the recorded document, under the key the session
+            # names it by (the diagnostics' envelope value; the note gives the new key)
+            env = dataclasses.replace(env, key=key)
         self.sources.append(f"{key[:12]} {doc['aero']} ψ step {grid.fold_step_deg:g}° "
                             f"[{src}]{note}")
         self._by_key[key] = env
@@ -479,7 +485,8 @@ def replay(path: str, cache_dir: Optional[str] = None, rebuild: bool = False,
            rtol: float = 1e-9) -> ReplayReport:
     """Replay a session (see module doc); returns the report (``report.ok``)."""
     from .diagnostics import flutter_values
-    from .envelope import default_cache_dir, exact_flutter, exact_state
+    from foldwing_core import exact_flutter, exact_state
+    from .envelope import default_cache_dir
     from .inputs import BY_NAME, apply
     from .logic import LEVEL_NAMES, EnvelopeStatus, MonitorLogic, Settings, restore
     from .outputs import OUTPUTS

@@ -30,12 +30,13 @@ from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
 
 import foldwing_core
+from foldwing_core import ExactFlutter, ExactState, envelope_key
 
 from . import parameters as P
 from . import topics as T
 from .diagnostics import (ExactStats, LatencyStats, NodeState, latency_values, log_severity,
                           monitor_updater, status_line, to_msg)
-from .envelope import ExactFlutter, ExactState, envelope_key, load_wing, short
+from .envelope import load_wing, short
 from .envelope_service import EnvelopeService
 from .io_node import InputNode, input_topics
 from .logic import MonitorLogic, Status

@@ -14,9 +14,9 @@ import os
 from dataclasses import dataclass
 from typing import Callable, Mapping, Optional
 
-from foldwing_core import MODELS
+from foldwing_core import MODELS, Grid
 
-from .envelope import Grid, load_wing, short
+from .envelope import load_wing, short
 from .inputs import INPUTS
 
 __all__ = ["Param", "PARAMETERS", "descriptor", "ENVELOPE_PARAMS", "SETTINGS_PARAMS", "Settings", "allowed",

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 from typing import Optional
 
+from foldwing_core import wing_key
+
 from . import parameters as P
 from . import topics as T
-from .envelope import load_wing, wing_key
+from .envelope import load_wing
 from .session import session_metadata
 
 __all__ = ["Recording"]

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from foldwing_core import eigenvalues, flutter, loci, presets
-from foldwing_ros import envelope as E
+from foldwing_core import envelope as E
+from foldwing_ros import envelope as service
 from foldwing_ros.logic import (ERROR, OK, STALE, WARN, EnvelopeState, EnvelopeStatus,
                                 MonitorLogic, SequenceGaps, Settings, classify_airspeed,
                                 classify_fold_angle, restore, snapshot)
@@ -27,59 +28,7 @@ S = 1_000_000_000
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
     cache = str(tmp_path_factory.getbasetemp() / "envelope_cache")
-    return E.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=cache)
-
-
-def test_envelope_nodes_are_the_core(env):
-    """At grid nodes the envelope is the core: flutter() speeds and tracked loci."""
-    for i in (0, 2, 4):
-        psi = float(env.psi[i])
-        r = flutter(presets.duke(psi), "unsteady", u_max=50.0, n_modes=4, du=0.5)
-        assert env.flutter_speed[i] == pytest.approx(r.flutter_speed, rel=1e-12)
-        assert env.flutter_at(psi).flutter_speed == pytest.approx(r.flutter_speed, rel=1e-12)
-        lc = loci(presets.duke(psi), "unsteady", env.speeds, 4)
-        zeta, freq, eta = env.modes_at(psi, 20.0)
-        k = int(np.searchsorted(env.speeds, 20.0))
-        np.testing.assert_allclose(eta, lc.eta[k], rtol=1e-12)
-        np.testing.assert_allclose(zeta, lc.damping_ratio[k], rtol=1e-10, atol=1e-15)
-
-
-def test_envelope_between_nodes_within_bound(env):
-    """Off-grid: interpolated ζ and U_crit within the bounds measured for this
-    (coarse, 15°) grid; the exact refinement equals the core's global search."""
-    psi, U = math.radians(37.0), 17.3
-    wing = presets.duke(psi)
-    ex = E.exact_state(env, psi, U)
-    assert ex.converged
-    ref = eigenvalues(wing, "unsteady", U, n=4)
-    for e in ex.eta:
-        assert np.min(np.abs(ref - e)) <= 1e-8 * abs(e)
-    zeta, _, _ = env.modes_at(psi, U)
-    assert abs(zeta.min() - ex.zeta.min()) < 0.015
-    crit = env.flutter_at(psi)
-    exf = E.exact_flutter(env, psi)
-    assert crit.speed <= exf.critical_speed + 0.5
-
-
-def test_damping_at_is_the_least_of_modes_at(env):
-    """The per-input damping margin (plain Python) is modes_at's least ζ and its mode,
-    bit for bit, inside and outside the grid (clamped), and NaN where modes_at has one."""
-    rng = np.random.default_rng(7)
-    pts = list(zip(rng.uniform(-0.2, env.psi[-1] + 0.2, 400), rng.uniform(-5, env.u_max + 5, 400)))
-    pts += [(float(p), float(u)) for p in env.psi for u in (0.0, 20.0, env.u_max)]
-    for psi, U in pts:
-        zeta, _, _ = env.modes_at(psi, U, with_eta=False)
-        k = int(np.argmin(zeta))
-        assert env.damping_at(psi, U) == (float(zeta[k]), k)
-    eta = env.eta.copy()
-    eta[1, 10, 2] = np.nan
-    bad = E.Envelope(key="nan", doc=env.doc, psi=env.psi, speeds=env.speeds, eta=eta,
-                     flutter_speed=env.flutter_speed, flutter_frequency=env.flutter_frequency,
-                     flutter_mode=env.flutter_mode, divergence_speed=env.divergence_speed,
-                     converged=env.converged)
-    z, k = bad.damping_at(float(env.psi[1]), float(env.speeds[10]))
-    zeta, _, _ = bad.modes_at(float(env.psi[1]), float(env.speeds[10]), with_eta=False)
-    assert math.isnan(z) and k == int(np.argmin(zeta)) == 2
+    return service.build_envelope(presets.duke(), "unsteady", GRID, workers=2, cache_dir=cache)
 
 
 def test_status_mode_arrays_on_demand(env):
@@ -96,16 +45,6 @@ def test_status_mode_arrays_on_demand(env):
     np.testing.assert_array_equal(st.mode_zeta, zeta)
     np.testing.assert_array_equal(st.mode_freq, freq)
     assert st.damping_margin == zeta.min() and st.damping_mode == int(np.argmin(zeta))
-
-
-def test_exact_state_least_damping_is_computed_once(env):
-    """ExactState.zeta_min (read at every input near the refined state) is its least ζ,
-    survives the pipe from the child (pickle) and is NaN without modes."""
-    import pickle
-    ex = E.exact_state(env, math.radians(37.0), 17.3)
-    assert ex.zeta_min == float(ex.zeta.min())
-    assert pickle.loads(pickle.dumps(ex)).zeta_min == ex.zeta_min
-    assert math.isnan(E.ExactState(0.0, 0.0, np.zeros(0, complex), False, "newton", 0.0).zeta_min)
 
 
 def test_exact_worker_survives_a_failed_start(env, monkeypatch):
@@ -146,20 +85,36 @@ def test_exact_worker_survives_a_failed_start(env, monkeypatch):
         w.stop()
 
 
-def test_cache_key_and_roundtrip(env, tmp_path):
-    key, doc = E.envelope_key(presets.duke(), "unsteady", GRID)
-    assert key == env.key and doc["core_version"] and doc["core_source"]
-    assert E.envelope_key(presets.duke(), "steady", GRID)[0] != key
-    assert E.envelope_key(presets.duke(k=10.0), "unsteady", GRID)[0] != key
-    assert E.envelope_key(presets.duke(), "unsteady", E.Grid(10.0, 50.0, 0.5, 4))[0] != key
-    E.save_cached(str(tmp_path), env)
-    back = E.load_cached(str(tmp_path), key)
+def test_cache_roundtrip(env, tmp_path):
+    """(The key itself: tests/test_envelope.py.)"""
+    key, _ = E.envelope_key(presets.duke(), "unsteady", GRID)
+    assert key == env.key
+    service.save_cached(str(tmp_path), env)
+    back = service.load_cached(str(tmp_path), key)
     np.testing.assert_array_equal(back.eta, env.eta)
-    assert E.load_cached(str(tmp_path), "0" * 64) is None
+    assert service.load_cached(str(tmp_path), "0" * 64) is None
     # a damaged cache file is ignored, not fatal
     path = [p for p in os.listdir(tmp_path) if p.endswith(".npz")][0]
     (tmp_path / path).write_bytes(b"garbage")
-    assert E.load_cached(str(tmp_path), key) is None
+    assert service.load_cached(str(tmp_path), key) is None
+
+
+def test_replay_serves_a_rebuilt_envelope_under_its_recorded_key(tmp_path):
+    """A session recorded with another core names its envelope by a key this core does
+    not make (the key hashes the core's source): replay rebuilds it from the recorded
+    document and serves it under the recorded key, so that the diagnostics' envelope
+    value compares equal; the new key is in the report's note."""
+    from foldwing_ros.mcap_tools import _Envelopes
+    grid = E.Grid(45.0, 20.0, 1.0, 2)
+    key, doc = E.envelope_key(presets.duke(), "unsteady", grid)
+    old = "0123456789ab" + key[12:]
+    envs = _Envelopes(str(tmp_path), rebuild=False, workers=1)
+    env = envs.get(old, doc)
+    assert env.key == old and f"key {key[:12]}" in envs.sources[0]
+    same = E.build_envelope(presets.duke(), "unsteady", grid)
+    for name, v in same.arrays().items():
+        np.testing.assert_array_equal(env.arrays()[name], v, err_msg=name)
+    assert service.load_cached(str(tmp_path), key) is not None     # cached under its own
 
 
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="needs Linux SCHED_IDLE")
@@ -168,13 +123,13 @@ def test_build_workers_priority(idle):
     """A rebuild beside a serving envelope runs its workers at SCHED_IDLE (a waking
     node thread preempts them at once); a first build at nice +10."""
     import time
-    build = E.EnvelopeBuild(presets.duke(), "unsteady", E.Grid(45.0, 20.0, 1.0, 2), workers=1,
-                            idle=idle)
+    build = service.start_build(presets.duke(), "unsteady", E.Grid(45.0, 20.0, 1.0, 2), workers=1,
+                          idle=idle)
     try:
         t_end = time.monotonic() + 60
         seen = None
         while time.monotonic() < t_end:
-            pids = list(build._pool._processes or {})
+            pids = list(build._sweep._pool._processes or {})
             try:
                 seen = [(os.sched_getscheduler(p), os.getpriority(os.PRIO_PROCESS, p))
                         for p in pids]
@@ -220,19 +175,19 @@ def test_sequence_gaps_several_publishers():
 
 
 def test_load_wing(tmp_path):
-    assert E.load_wing("duke") == presets.duke()
+    assert service.load_wing("duke") == presets.duke()
     from foldwing_core import wingfile
     path = str(tmp_path / "mine.yaml")
     wingfile.save_wing(presets.duke(k=3.0), path)
-    w = E.load_wing(path)
+    w = service.load_wing(path)
     assert E.wing_key(w) == E.wing_key(presets.duke(k=3.0))
     (tmp_path / "bad.yaml").write_text("c: 0.1\n")
     with pytest.raises(ValueError, match="bad.yaml"):
-        E.load_wing(str(tmp_path / "bad.yaml"))
+        service.load_wing(str(tmp_path / "bad.yaml"))
     with pytest.raises(ValueError, match="preset"):
-        E.load_wing("nope")
+        service.load_wing("nope")
     with pytest.raises(ValueError):
-        E.load_wing("/nonexistent/wing.yaml")
+        service.load_wing("/nonexistent/wing.yaml")
 
 
 def test_classification():
