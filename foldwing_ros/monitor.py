@@ -29,8 +29,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
 
-import foldwing_core
-from foldwing_core import ExactFlutter, ExactState, envelope_key
+from foldwing_core import ExactFlutter, ExactState, __version__, envelope_key
 
 from . import parameters as P
 from . import topics as T
@@ -48,7 +47,7 @@ from .worker import ExactWorker
 
 __all__ = ["FlutterMonitor", "MonitorRunner", "main", "PACKAGE_VERSION"]
 
-PACKAGE_VERSION = foldwing_core.__version__
+PACKAGE_VERSION = __version__
 
 
 def _guarded(fn):
