@@ -37,7 +37,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from foldwing_core import eigenvalues, flutter_boundary, loci, presets  # noqa: E402
-from foldwing_core.solve import _newton, _still_air, box_roots, grid_roots, search_box  # noqa: E402
+from foldwing_core.solve import newton, _still_air, box_roots, grid_roots, search_box  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 import pk_baseline  # noqa: E402
@@ -66,7 +66,7 @@ def locus_case(wing):
     step = 0.0
     for i, U in enumerate(speeds):
         e = lc.eta[i]
-        again = _newton(wing, "unsteady", U, e, tol=1e-14, maxiter=1)[0]
+        again = newton(wing, "unsteady", U, e, tol=1e-14, maxiter=1)[0]
         step = max(step, float((np.abs(again - e) / np.abs(e)).max()))
     # accuracy 2: against an independent global search at 7 speeds
     err = 0.0

@@ -30,9 +30,9 @@ from .aero import STEADY, check_model
 from .boundary import characteristic, characteristic_tm
 from .brent import brentq
 from .budget import budgeted
-from .loci import Loci, _static_root, _upper, loci
+from .loci import Loci, static_root, upper_root, loci
 from .params import MAX_POINTS, MAX_SPEED, Wing, check_wing, integer, real
-from .solve import _check_n, _newton, quiet
+from .solve import check_n, newton, quiet
 from .threads import one_blas_thread
 
 __all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed", "stability",
@@ -305,9 +305,9 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float, rows
         # every start in one vectorised Newton; prefer a converged unstable root
         sq = model.undamped             # Newton on s = η², as the tracker (loci.py)
         z0 = np.array(starts) ** 2 if sq else np.array(starts)
-        z, conv, *_ = _newton(wing, aero, U, z0, atol=atol * (abs(ea) + abs(eb)) if sq else atol,
+        z, conv, *_ = newton(wing, aero, U, z0, atol=atol * (abs(ea) + abs(eb)) if sq else atol,
                               squared=sq)
-        es = _upper(z, sq)
+        es = upper_root(z, sq)
         unstable = stability(es, aero) == 1
         for pick in (conv & unstable, conv, np.ones(len(es), bool)):
             if pick.any():
@@ -323,7 +323,7 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float, rows
     if static or model.undamped:
         # a real root through η = 0 (steady: s through 0, also where the pair
         # came down to the real axis within the step): exact where F(0; U) = 0
-        U = _static_root(wing, Ua, Ub)
+        U = static_root(wing, Ua, Ub)
         if U is not None:
             return U, 0j, True
     lo, hi = Ua, Ub
@@ -409,7 +409,7 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
     """
     check_wing(wing)
     model = check_model(aero)
-    n_modes = _check_n(n_modes, "n_modes")
+    n_modes = check_n(n_modes, "n_modes")
     u_max, du = check_grid(u_max, du)
     speeds = speed_grid(u_max, du)
 
@@ -453,9 +453,9 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
             # does not depend on the grid, i.e. on u_max)
             U0 = 1e-3 * speeds[1]
             sq = model.undamped
-            z, c0, *_ = _newton(wing, aero, U0, eta[:1, k] ** 2 if sq else eta[:1, k],
+            z, c0, *_ = newton(wing, aero, U0, eta[:1, k] ** 2 if sq else eta[:1, k],
                                 atol=atol, squared=sq)
-            e0 = _upper(z, sq)
+            e0 = upper_root(z, sq)
             if stability(e0, aero)[0] == 1 or not c0[0]:
                 from_zero.append(k)
                 onset = (0.0, eta[0, k])

@@ -18,7 +18,7 @@ from .aero import check_model
 from .budget import check_budget
 from .flutter import FlutterResult, check_grid, flutter
 from .params import MAX_POINTS, Wing, check_wing, grid, integer
-from .solve import _check_n
+from .solve import check_n
 from .threads import limit_process, one_blas_thread
 
 __all__ = ["FlutterBoundary", "flutter_boundary", "Sweep"]
@@ -86,7 +86,7 @@ class Sweep:
         check_wing(wing)
         check_model(aero)
         self.psi = grid("fold_angles", fold_angles, 0.0, math.pi / 2, "rad")
-        n_modes = _check_n(n_modes, "n_modes")
+        n_modes = check_n(n_modes, "n_modes")
         check_grid(u_max, du)
         check_budget(time_budget)
         processes = 1 if processes is None else integer("processes", processes, 1, MAX_POINTS)

@@ -23,9 +23,9 @@ from .aero import STEADY, AeroModel, check_model
 from .boundary import characteristic_tm
 from .brent import brentq
 from .budget import SolverTimeout, budgeted
-from .modes import _signature_near_root, end_states
+from .modes import signature_near_root, end_states
 from .params import MAX_SPEED, Wing, check_wing, grid, real, short
-from .solve import (SolverError, _check_n, _newton, eigenvalues, quiet, refine_many,
+from .solve import (SolverError, check_n, newton, eigenvalues, quiet, refine_many,
                     still_air_roots)
 from .threads import one_blas_thread
 
@@ -94,7 +94,7 @@ def _mac(a, b):
     return abs(np.vdot(a, b)) ** 2
 
 
-def _upper(z, squared):
+def upper_root(z, squared):
     """η in the upper half-plane from the tracked unknown z (η, or s = η²):
     a mode continued into Im η < 0 is reported as its conjugate (the root
     the paper plots); for the steady model η = √s, the root of the pair ±√s
@@ -109,7 +109,7 @@ def _upper(z, squared):
     return np.where(real, np.abs(eta.real) + 1j * np.abs(eta.imag), eta)
 
 
-def _static_root(wing, Ua, Ub):
+def static_root(wing, Ua, Ub):
     """U in (Ua, Ub] with F(0; U) = 0 (a real root through η = 0), or None.
     F(0; U) is the same for every model, the steady one's (model.md §7)."""
     f = characteristic_tm(wing, STEADY, 0.0, np.array([Ua, Ub]))
@@ -156,7 +156,7 @@ class Tracker:
     @property
     def eta(self) -> np.ndarray:
         """η (rad/s) per mode, Im η ≥ 0; nan for a mode that exited."""
-        out = _upper(self.z, self.squared)
+        out = upper_root(self.z, self.squared)
         for k in self.exits:
             out[k] = complex("nan")
         return out
@@ -209,12 +209,12 @@ class Tracker:
             solve = np.nonzero(~base[2] & live)[0]
             z, conv, sig = base[0].copy(), base[1].copy(), list(base[3])
         atol = 1e-10 * abs(self.z0_scale)
-        e, c, _, _, D, S = _newton(self.wing, self.aero, U, starts[solve],
+        e, c, _, _, D, S = newton(self.wing, self.aero, U, starts[solve],
                                    maxiter=NEWTON_ITER, atol=atol, squared=self.squared,
                                    floor=max(1e-3, 1e-6 * self.z0_scale))
         z[solve], conv[solve] = e, c
         # the signature from the last Newton evaluation, within one step of the root
-        for k, q in zip(solve, _signature_near_root(D, S)):
+        for k, q in zip(solve, signature_near_root(D, S)):
             sig[k] = q
         gaps = root_gaps(pred)
         move = np.abs(z - pred)
@@ -284,7 +284,7 @@ class Tracker:
             if (k in self.exits or not (zk.real > 0 and abs(zk.imag) <= 1e-9 * abs(zk))
                     or pred[k].real > 0):
                 continue
-            U_star = _static_root(self.wing, self.U, U)
+            U_star = static_root(self.wing, self.U, U)
             if U_star is None:
                 break
             self.exits[k] = U_star
@@ -411,7 +411,7 @@ def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = 
     """
     check_wing(wing)
     name = check_model(aero).name
-    n_modes = _check_n(n_modes, "n_modes")
+    n_modes = check_n(n_modes, "n_modes")
     speeds = grid("speeds", speeds, 0.0, MAX_SPEED, "m/s")
     if len(speeds) == 0 or np.any(np.diff(speeds) < 0):
         raise ValueError(f"speeds = {short(speeds.tolist())} is not a non-empty ascending "

@@ -79,7 +79,7 @@ def _unit(S, C):
 _PROBE = np.random.default_rng(12).normal(size=12) + 1j * np.random.default_rng(13).normal(size=12)
 
 
-def _signature_near_root(D, S):
+def signature_near_root(D, S):
     """The signature alone, for D within a Newton step of singular: one step
     of inverse iteration (an LU solve, ~5x cheaper than the SVD) gives the
     null vector to ~σ_min/σ_2 ≲ 1e-6; SVD where the solve breaks down."""
@@ -144,12 +144,12 @@ def mode_shape(wing: Wing, aero: str, speed: float, eta: complex, y=None, n_poin
         except (TypeError, ValueError):
             raise ValueError(f"y = {short(y)} is not a pair (y1, y2) of station arrays "
                              f"(m)") from None
-        # the stations' own range ([0, l1], [0, l2]) is checked by _mode_shape
+        # the stations' own range ([0, l1], [0, l2]) is checked by mode_shape_raw
         y = (grid("y1", y1, -np.inf, np.inf, "m"), grid("y2", y2, -np.inf, np.inf, "m"))
-    return _mode_shape(wing, aero, speed, complex(eta), y, n_points, energy=True)
+    return mode_shape_raw(wing, aero, speed, complex(eta), y, n_points, energy=True)
 
 
-def _mode_shape(wing, aero, speed, eta, y, n_points, energy):
+def mode_shape_raw(wing, aero, speed, eta, y, n_points, energy):
     """:func:`mode_shape`; ``energy=False`` skips the strain-energy split
     (bending_fraction nan), which the ε-test of every found root does not need."""
     L = wing.span

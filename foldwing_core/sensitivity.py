@@ -42,7 +42,7 @@ The derivatives, and their errors:
 
 So the derivatives are good to ~1e-9 relative, far below the 1e-6 to which
 :func:`~foldwing_core.flutter.flutter` locates U_F (a finite difference of it
-with step δ is good only to ~1e-6·U/δ; tests/test_sensitivity.py).  Before
+with step δ is good only to ~1e-6·U/δ; tests/core/test_sensitivity.py).  Before
 differentiating, the flutter point from ``flutter()`` is polished by Newton on
 the same two equations to ~1e-13, so the derivatives belong to the exact
 point, not to one 1e-6 away.
@@ -218,7 +218,7 @@ def _polish(wing, aero, omega, U, coalescence, steps=8):
     return omega, U, J, c, k + 1
 
 
-def _flutter_point(res: FlutterResult):
+def flutter_point(res: FlutterResult):
     """(U, ω, mode) of the first flutter onset of ``res``, or None."""
     iv = res.flutter_interval
     if iv is None or not math.isfinite(res.flutter_speed):
@@ -292,7 +292,7 @@ def flutter_sensitivity(wing: Wing, aero: str, params, *, u_max: float = 100.0,
         return FlutterSensitivity(model.name, "none", float("nan"), float("nan"), None, params,
                                   dict(nan), dict(nan), res.divergence_speed, ddiv, note,
                                   steps, res)
-    point = _flutter_point(res)
+    point = flutter_point(res)
     if point is None:
         why = ("modes unstable from U = 0+ only" if res.unstable_from_zero
                else "no flutter below u_max")

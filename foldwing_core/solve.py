@@ -102,7 +102,7 @@ def residual(wing: Wing, aero: str, U: float, eta) -> np.ndarray:
     return s[:, -1] / s[:, 0]
 
 
-def _newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: int = 60,
+def newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: int = 60,
             atol: float = 0.0, squared: bool = False, floor: float = 1e-3):
     """Vectorised Newton on F; returns (eta, converged, iterations, step, D, S),
     D (N, 12, 12) and S (N, 24, 12) the exponential basis at each last
@@ -202,7 +202,7 @@ def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,
     ratio 1/2; doubling the step once the ratio is seen restores speed.
     Returns one :class:`Root` per start.
     """
-    eta, conv, iters, last, _, _ = _newton(wing, aero, U, eta0, tol, maxiter, atol)
+    eta, conv, iters, last, _, _ = newton(wing, aero, U, eta0, tol, maxiter, atol)
     return [Root(complex(e), bool(c), int(i), float(s))
             for e, c, i, s in zip(eta, conv, iters, last)]
 
@@ -343,11 +343,11 @@ def natural_frequencies(wing: Wing, n: int = 6) -> np.ndarray:
     array([ 5.1382915 , 23.32333813, 29.67209435])
     """
     check_wing(wing)
-    n = _check_n(n)
+    n = check_n(n)
     return still_air_roots(wing.replace(rho_inf=0.0), STEADY, n) / (2 * math.pi)
 
 
-def _check_n(n, name: str = "n") -> int:
+def check_n(n, name: str = "n") -> int:
     return integer(name, n, 1, 60)
 
 
@@ -506,8 +506,8 @@ EPSILON_MAX = 1e-6
 
 def _trivial(wing, aero, U, eta) -> str:
     """Why the root ``eta`` is not a physical mode, or "" if it is."""
-    from .modes import _mode_shape         # modes imports boundary only; no cycle
-    ms = _mode_shape(wing, aero, U, eta, None, 9, energy=False)
+    from .modes import mode_shape_raw         # modes imports boundary only; no cycle
+    ms = mode_shape_raw(wing, aero, U, eta, None, 9, energy=False)
     if not np.isfinite(ms.epsilon):
         return "trivial: zero pitch and plunge everywhere"
     if ms.epsilon > EPSILON_MAX:
@@ -599,7 +599,7 @@ def eigenvalues(wing: Wing, aero: str, speed: float, n: int = 6, *,
     check_wing(wing)
     model = check_model(aero)
     U = _check_speed(speed)
-    n = _check_n(n)
+    n = check_n(n)
     if not isinstance(method, str) or method not in ("argument", "grid"):
         raise ValueError(f"method = {short(method)} is unknown; allowed: argument, grid")
     scale = 1.0

@@ -93,7 +93,7 @@ def _cubic_roots(a2, a1, a0):
     cancellation) and one Newton step on the cubic polishes all three (kept
     only where it lowers the residual: near a double root it may not).  For
     large batches this is ~10x cheaper than companion-matrix eigenvalues, with
-    smaller residuals (tests/test_exact_solution.py).
+    smaller residuals (tests/core/test_exact_solution.py).
 
     Written for few numpy calls: the solver calls it with a handful of η at
     a time, where each call's fixed cost is what counts.  Degenerate cubics

@@ -41,8 +41,8 @@ from .aero import MODELS
 from .budget import SolverTimeout
 from .flutter import flutter
 from .params import Wing
-from .sensitivity import _flutter_point, flutter_sensitivity
-from .wingfile import WingFileError, _parse, load_wing, wing_from_record, wing_to_record
+from .sensitivity import flutter_point, flutter_sensitivity
+from .wingfile import WingFileError, parse_text, load_wing, wing_from_record, wing_to_record
 
 __all__ = ["Study", "StudyError", "load_study", "parse_study", "study_points", "run_study",
            "load_results", "evaluate_point", "COLUMN", "SCHEMA"]
@@ -332,7 +332,7 @@ def load_study(path: str) -> Study:
         raise StudyError(f"{path}: cannot read study file: {exc.strerror}") from None
     kind = "json" if path.lower().endswith(".json") else "yaml"
     try:
-        record = _parse(text, kind, path)
+        record = parse_text(text, kind, path)
     except WingFileError as exc:
         raise StudyError(str(exc)) from None
     return parse_study(record, path, text, os.path.dirname(os.path.abspath(path)))
@@ -424,7 +424,7 @@ def evaluate_point(base: Wing, point: dict, compute: dict) -> dict:
     try:
         r = flutter(wing, aero, u_max=compute["u_max"], n_modes=compute["n_modes"],
                     du=compute["du"], first_only=True, time_budget=budget_s)
-        fp = _flutter_point(r)
+        fp = flutter_point(r)
         row.update(kind=r.kind, speed_m_s=r.speed, frequency_hz=r.frequency,
                    flutter_speed_m_s=r.flutter_speed,
                    flutter_frequency_hz=fp[1] / (2 * math.pi) if fp else math.nan,

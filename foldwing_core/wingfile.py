@@ -233,7 +233,7 @@ def _first(exc) -> str:
     return _cut(text, 100)
 
 
-def _parse(text: str, kind: str, src: str):
+def parse_text(text: str, kind: str, src: str):
     if kind == "json":
         try:
             return json.loads(text, object_pairs_hook=_no_duplicates(src))
@@ -293,7 +293,7 @@ def load_wing(path: str) -> Wing:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
         raise WingFileError(f"{path}: wing file is not UTF-8 text") from None
-    return wing_from_record(_parse(text, kind, path), path)
+    return wing_from_record(parse_text(text, kind, path), path)
 
 
 # --------------------------------------------------------------------------- writing

@@ -86,7 +86,7 @@ def test_exact_worker_survives_a_failed_start(env, monkeypatch):
 
 
 def test_cache_roundtrip(env, tmp_path):
-    """(The key itself: tests/test_envelope.py.)"""
+    """(The key itself: tests/core/test_envelope.py.)"""
     key, _ = E.envelope_key(presets.duke(), "unsteady", GRID)
     assert key == env.key
     service.save_cached(str(tmp_path), env)
@@ -583,7 +583,7 @@ sys.exit(pytest.main([{__file__!r}, "-q", "-p", "no:cacheprovider", "--basetemp"
                       {str(tmp_path / "t")!r}, "-k", "not worker and not needs_neither"]))
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       timeout=600, cwd=os.path.dirname(os.path.dirname(__file__)))
+                       timeout=600, cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
     tail = r.stdout.strip().splitlines()[-1] if r.stdout.strip() else r.stderr[-2000:]
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     assert " passed" in tail and "skipped" not in tail and "error" not in tail, tail

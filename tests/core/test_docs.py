@@ -13,7 +13,7 @@ import pytest
 
 import foldwing_core
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 #: the public functions and classes (modules and constants have no Examples)
 PUBLIC = [n for n in foldwing_core.__all__
           if inspect.isfunction(getattr(foldwing_core, n))

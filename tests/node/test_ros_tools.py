@@ -23,7 +23,7 @@ pytest.importorskip("mcap")
 from foldwing_ros.mcap_tools import being_written, is_complete, read_session  # noqa: E402
 from foldwing_ros.testing import ros_environment  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 FOLDWING = [sys.executable, "-m", "foldwing_core"]
 SIM = [sys.executable, "-m", "foldwing_ros.sim_controller"]
 FLOAT64 = "std_msgs/msg/Float64"

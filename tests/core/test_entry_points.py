@@ -12,7 +12,7 @@ import pytest
 import foldwing_core
 from foldwing_core import cli
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 #: none: the envelope moved into the core (foldwing_ros/envelope.py is plumbing)
 MOVING: set = set()
 

@@ -24,7 +24,7 @@ from foldwing_core import envelope as E  # noqa: E402
 from foldwing_ros import envelope as service  # noqa: E402
 from foldwing_ros.testing import TEST_GRID_PARAMS, ros_environment  # noqa: E402
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 GRID = E.Grid(TEST_GRID_PARAMS["envelope.fold_step_deg"], TEST_GRID_PARAMS["envelope.u_max"],
               TEST_GRID_PARAMS["envelope.speed_step"], TEST_GRID_PARAMS["n_modes"])
 

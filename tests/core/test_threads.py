@@ -12,7 +12,7 @@ import sys
 import tempfile
 import textwrap
 
-ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
 
 PRELUDE = """
 import json, os, sys

@@ -20,7 +20,7 @@ import foldwing_core as fc
 from foldwing_core import Wing, presets, wingfile
 from foldwing_core.params import LIMITS, grid, real, short
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 W = presets.duke()
 FIELDS = dict(c=0.08, l1=0.1, l2=0.17, m=0.15, S_y=3e-4, I_y=7.9e-5, EI=0.12, GJ=0.17)
 REQ = "".join(f"{k}: {v!r}\n" for k, v in FIELDS.items())

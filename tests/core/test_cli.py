@@ -24,7 +24,7 @@ from foldwing_core import (MODELS, FlutterBoundary, eigenvalues, flutter, flutte
 from foldwing_core.cli import main
 from foldwing_core.wingfile import load_wing, save_wing, wing_to_record
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
