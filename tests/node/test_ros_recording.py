@@ -161,10 +161,21 @@ def test_replay_ok_and_detects_tampering(session, setup, tmp_path):
     assert "MISMATCH" in r.stdout and "damping_margin" in r.stdout and "REPLAY FAILED" in r.stdout
 
 
+def _cpu(pid: int) -> float:
+    """CPU seconds (user + system) of a live process; 0 once it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def test_replay_ctrl_c_at_the_terminal(session, setup):
     """Ctrl-C at a terminal reaches the whole process group: ``foldwing replay --rebuild``
     interrupted while its envelope workers still import (0.3 s after they are spawned)
-    or compute (1.5 s) ends with status 130, nothing on stderr (no worker traceback),
+    or compute (once a worker has 0.5 s of CPU, at most 1.5 s) ends with status 130,
+    nothing on stderr (no worker traceback),
     and no worker left."""
     from foldwing_ros.testing import children
     for delay in (0.3, 1.5):
@@ -176,7 +187,11 @@ def test_replay_ctrl_c_at_the_terminal(session, setup):
         while len(children(p.pid)) < 3 and p.poll() is None and time.monotonic() < t_end:
             time.sleep(0.005)                  # resource tracker + 2 workers
         kids = children(p.pid)
-        time.sleep(delay)
+        t_end = time.monotonic() + delay
+        # "while they compute": the wait ends early once a worker is past its imports
+        # (0.5 s of CPU), before a small build can end on an idle machine
+        while time.monotonic() < t_end and _cpu(kids[-1]) < 0.5:
+            time.sleep(0.005)
         os.killpg(p.pid, signal.SIGINT)
         out, err = p.communicate(timeout=60)
         assert len(kids) >= 3 and (p.returncode, err) == (130, ""), (delay, err[-2000:])
