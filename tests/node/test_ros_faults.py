@@ -241,8 +241,13 @@ def test_two_monitors_on_one_graph(setup):
             probes[side] = Probe(fqn[side], name=f"probe_{side}", inputs=f"/{side}")
         for side in args:
             _wait_ready(probes[side], mons[side])
-        graph = s["probe"].node.get_node_names_and_namespaces()
-        names = [ns.rstrip("/") + "/" + n for n, ns in graph]
+        def graph_names():
+            return [ns.rstrip("/") + "/" + n
+                    for n, ns in s["probe"].node.get_node_names_and_namespaces()]
+        want = {fqn[side] + io for side in args for io in ("", "_io")}
+        # the probe's view of the graph lags discovery under load: wait for it, then check
+        s["probe"].wait_for(lambda: want <= set(graph_names()), 10)
+        names = graph_names()
         assert len(names) == len(set(names)), sorted(names)
         for side in args:
             assert {fqn[side], fqn[side] + "_io"} <= set(names), sorted(names)
