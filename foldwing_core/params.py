@@ -114,20 +114,27 @@ def integer(name: str, value, low: int, high: int) -> int:
     return int(value)
 
 
+def _array_1d(name: str, values, kinds: str, allowed: str, max_points: int) -> np.ndarray:
+    """``values`` as a 1-d array of a dtype kind in ``kinds`` and at most ``max_points``
+    long, else ``ValueError`` naming ``name`` and what is ``allowed``."""
+    try:
+        arr = np.atleast_1d(np.asarray(values))
+    except (TypeError, ValueError, OverflowError):          # ragged, say
+        arr = None
+    if arr is None or arr.ndim != 1 or arr.dtype.kind not in kinds:
+        raise ValueError(f"{name} = {short(values)} is not a number or a 1-d sequence of "
+                         f"numbers{allowed}")
+    if arr.size > max_points:
+        raise ValueError(f"{name} has {arr.size} points; at most {max_points}")
+    return arr
+
+
 def grid(name: str, values, low: float, high: float, unit: str,
          max_points: int = MAX_POINTS) -> np.ndarray:
     """``values`` (a number or a 1-d sequence of numbers) as a float array, each in
     [low, high], at most ``max_points`` of them; else ``ValueError`` naming ``name``."""
     rng = _range(low, high, True, True, unit)
-    try:
-        arr = np.atleast_1d(np.asarray(values))
-    except (TypeError, ValueError, OverflowError):          # ragged, say
-        arr = None
-    if arr is None or arr.ndim != 1 or arr.dtype.kind not in "iuf":
-        raise ValueError(f"{name} = {short(values)} is not a number or a 1-d sequence of "
-                         f"numbers; allowed range of each {rng}")
-    if arr.size > max_points:
-        raise ValueError(f"{name} has {arr.size} points; at most {max_points}")
+    arr = _array_1d(name, values, "iuf", f"; allowed range of each {rng}", max_points)
     arr = arr.astype(float)
     bad = ~((arr >= low) & (arr <= high))                    # also nan
     if bad.any():
@@ -137,16 +144,7 @@ def grid(name: str, values, low: float, high: float, unit: str,
 
 def complex_grid(name: str, values, unit: str, max_points: int = MAX_POINTS) -> np.ndarray:
     """``values`` (a number or a 1-d sequence of numbers) as a finite complex array."""
-    try:
-        arr = np.atleast_1d(np.asarray(values))
-    except (TypeError, ValueError, OverflowError):
-        arr = None
-    if arr is None or arr.ndim != 1 or arr.dtype.kind not in "iufc":
-        raise ValueError(f"{name} = {short(values)} is not a number or a 1-d sequence of "
-                         f"numbers ({unit})")
-    if arr.size > max_points:
-        raise ValueError(f"{name} has {arr.size} points; at most {max_points}")
-    arr = arr.astype(complex)
+    arr = _array_1d(name, values, "iufc", f" ({unit})", max_points).astype(complex)
     bad = ~np.isfinite(arr)
     if bad.any():
         raise ValueError(f"{name} contains {complex(arr[bad][0])!r}; each must be finite ({unit})")
