@@ -17,6 +17,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-threadpoolctl</exec_depend>
+  <!-- the compiled kernel; without it the numpy path runs (foldwing_core/kernel.py) -->
+  <exec_depend>python3-numba</exec_depend>
   <!-- session recording, recover and replay also need the PyPI packages mcap and
        mcap-ros2-support (no rosdep keys): pip install mcap mcap-ros2-support -->
 

@@ -28,10 +28,12 @@ setup(
     python_requires=">=3.10",
     # mcap + mcap-ros2-support: session recording, `foldwing mcap recover`, `foldwing replay`
     # (pure Python; replay and recover need no ROS).  threadpoolctl: one BLAS thread
-    # inside the solver's calls (foldwing_core/threads.py).  rclpy and the message packages
+    # inside the solver's calls (foldwing_core/threads.py).  numba: the compiled
+    # characteristic function (foldwing_core/kernel.py; optional at run time, the numpy
+    # path runs without it, ~3x slower).  rclpy and the message packages
     # come from ROS 2 (package.xml) or, in a venv, from the ros-jazzy-* wheels (scripts/test).
     install_requires=["numpy>=1.24", "scipy>=1.10", "pyyaml>=5.1", "threadpoolctl>=3.1",
-                      "mcap>=1.1,<2", "mcap-ros2-support>=0.5,<1"],
+                      "numba>=0.59", "mcap>=1.1,<2", "mcap-ros2-support>=0.5,<1"],
     # study: `foldwing study` / foldwing_core.study (Dask distributed, Parquet results)
     extras_require={
         "test": ["pytest>=7", "hypothesis>=6", "matplotlib>=3.6", "pyyaml>=5.1",

@@ -15,7 +15,8 @@ import math
 
 import numpy as np
 
-from . import spatial
+from . import kernel, spatial
+from .aero import check_model, theodorsen
 from .params import Wing
 
 __all__ = ["functionals", "boundary_matrix", "characteristic", "characteristic_tm",
@@ -93,6 +94,27 @@ def _stacked_functionals(wing: Wing) -> np.ndarray:
     R = np.vstack([R0, R2[8:10]])
     R.flags.writeable = False
     return R
+
+
+@functools.lru_cache(maxsize=256)
+def _sparse_functionals(wing: Wing):
+    """:func:`_stacked_functionals` as the kernel's sparse triplets."""
+    return kernel.sparse(_stacked_functionals(wing))
+
+
+def _compiled(wing: Wing, aero: str, eta, U: float):
+    """(log F with nan where the basis is confluent, D, S) from the compiled
+    kernel (foldwing_core/kernel.py): the numpy path's arithmetic, per point."""
+    model = check_model(aero)
+    G = spatial._gamma_polynomials(wing, model, float(U))
+    if model.theodorsen and U > 0:
+        with np.errstate(over="ignore", invalid="ignore"):
+            theo = theodorsen(eta * (wing.c / (2.0 * U)))
+    else:
+        theo = np.zeros_like(eta)
+    L = wing.span
+    return kernel.evaluate(G, theo, eta, _sparse_functionals(wing), wing.l1 / L, wing.l2 / L,
+                           CONFLUENCE_GAP)
 
 
 def _spatial(wing: Wing, aero: str, eta, U: float):
@@ -192,6 +214,8 @@ def characteristic(wing: Wing, aero: str, eta, U: float) -> np.ndarray:
     Vectorised over ``eta`` (rad/s).
     """
     eta = np.atleast_1d(np.asarray(eta, dtype=complex))
+    if kernel.available():
+        return _with_fallback(wing, aero, eta, U, _compiled(wing, aero, eta, U)[0])
     return _with_fallback(wing, aero, eta, U, _log_f(*_spatial(wing, aero, eta, U)))
 
 
@@ -200,6 +224,9 @@ def characteristic_and_basis(wing: Wing, aero: str, eta, U: float):
     with the boundary matrix D (N, 12, 12) and end states S (N, 24, 12) of the
     exponential basis at the same points, from one evaluation (Newton needs
     all three: F for the step, D and S for the mode signature)."""
+    if kernel.available():
+        f, D, S = _compiled(wing, aero, eta, U)
+        return _with_fallback(wing, aero, eta, U, f), D, S
     D, parts = _spatial(wing, aero, eta, U)
     return _with_fallback(wing, aero, eta, U, _log_f(D, parts)), D, parts["S"]
 

@@ -63,7 +63,7 @@ def test_inside_a_call_blas_has_one_thread_and_the_callers_limit_is_restored():
                               inside_failing=seen, after_failing=blas())))
     """)
     assert r["before"] == [2]
-    assert r["inside"] == [[1]] * 3
+    assert r["inside"] and all(s == [1] for s in r["inside"])    # the kernel needs no BLAS
     assert r["after"] == [2]
     assert r["raised"] and all(s == [1] for s in r["inside_failing"])
     assert r["after_failing"] == [2]
