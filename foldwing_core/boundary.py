@@ -97,7 +97,7 @@ def _stacked_functionals(wing: Wing) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=256)
-def _sparse_functionals(wing: Wing):
+def sparse_functionals(wing: Wing):
     """:func:`_stacked_functionals` as the kernel's sparse triplets."""
     return kernel.sparse(_stacked_functionals(wing))
 
@@ -106,14 +106,14 @@ def _compiled(wing: Wing, aero: str, eta, U: float):
     """(log F with nan where the basis is confluent, D, S) from the compiled
     kernel (foldwing_core/kernel.py): the numpy path's arithmetic, per point."""
     model = check_model(aero)
-    G = spatial._gamma_polynomials(wing, model, float(U))
+    G = spatial.gamma_polynomials(wing, model, float(U))
     if model.theodorsen and U > 0:
         with np.errstate(over="ignore", invalid="ignore"):
             theo = theodorsen(eta * (wing.c / (2.0 * U)))
     else:
         theo = np.zeros_like(eta)
     L = wing.span
-    return kernel.evaluate(G, theo, eta, _sparse_functionals(wing), wing.l1 / L, wing.l2 / L,
+    return kernel.evaluate(G, theo, eta, sparse_functionals(wing), wing.l1 / L, wing.l2 / L,
                            CONFLUENCE_GAP)
 
 

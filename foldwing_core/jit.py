@@ -150,25 +150,173 @@ def point(g1, g2, g3, g4, eta, l1, l2, rows, cols, vals, gap_min, lh, lam, A, B,
     return out
 
 
+@njit
+def fill(G, theo, eta, rows, cols, vals, l1, l2, gap_min, out, Ds, Ss):
+    """log F, D, S at every η into ``out``, ``Ds``, ``Ss`` (the first eta.size)."""
+    lh = np.empty(3, np.complex128)
+    lam = np.empty(3, np.complex128)
+    A = np.empty(3, np.complex128)
+    B = np.empty(3, np.complex128)
+    g = np.empty(4, np.complex128)
+    for m in range(eta.size):
+        e = eta[m]
+        d = theo[m]
+        for i in range(4):
+            g[i] = G[i, 0] + G[i, 1] * e + G[i, 2] * (e * e) + G[i, 3] * d + G[i, 4] * (d * e)
+        out[m] = point(g[0], g[1], g[2], g[3], e, l1, l2, rows, cols, vals, gap_min,
+                       lh, lam, A, B, Ss[m], Ds[m])
+
+
+_BATCH = ("Tuple((complex128[::1], complex128[:, :, ::1], complex128[:, :, ::1]))"
+          "(float64[:, ::1], complex128[::1], complex128[::1], int64[::1], int64[::1],"
+          " float64[::1], float64, float64, float64)")
+
+
 # one signature, compiled (or loaded from the disk cache) when first used
-@numba.njit("Tuple((complex128[::1], complex128[:, :, ::1], complex128[:, :, ::1]))"
-            "(float64[:, ::1], complex128[::1], complex128[::1], int64[::1], int64[::1],"
-            " float64[::1], float64, float64, float64)", cache=True, nogil=True)
+@numba.njit(_BATCH, cache=True, nogil=True, error_model="numpy")
 def batch(G, theo, eta, rows, cols, vals, l1, l2, gap_min):
     n = eta.size
     out = np.empty(n, np.complex128)
     Ds = np.empty((n, 12, 12), np.complex128)
     Ss = np.empty((n, 24, 12), np.complex128)
-    lh = np.empty(3, np.complex128)
-    lam = np.empty(3, np.complex128)
-    A = np.empty(3, np.complex128)
-    B = np.empty(3, np.complex128)
-    for m in range(n):
-        e = eta[m]
-        d = theo[m]
-        g = np.empty(4, np.complex128)
-        for i in range(4):
-            g[i] = G[i, 0] + G[i, 1] * e + G[i, 2] * (e * e) + G[i, 3] * d + G[i, 4] * (d * e)
-        out[m] = point(g[0], g[1], g[2], g[3], e, l1, l2, rows, cols, vals, gap_min,
-                       lh, lam, A, B, Ss[m], Ds[m])
+    fill(G, theo, eta, rows, cols, vals, l1, l2, gap_min, out, Ds, Ss)
     return out, Ds, Ss
+
+
+#: the Python side of the compiled Newton's callbacks, by call key: (theodorsen
+#: of η, transfer-matrix log F of η) for the wing, model and speed of that call
+CALLBACKS = {}
+
+
+def _theodorsen(key, eta):
+    return np.ascontiguousarray(CALLBACKS[key][0](eta), dtype=np.complex128)
+
+
+def _fallback(key, eta):
+    return np.ascontiguousarray(CALLBACKS[key][1](eta), dtype=np.complex128)
+
+
+@numba.njit(cache=True, error_model="numpy")     # object mode inside: no nogil
+def _theodorsen_cb(key, eta):
+    with numba.objmode(out="complex128[::1]"):
+        out = _theodorsen(key, eta)
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _fallback_cb(key, eta):
+    with numba.objmode(out="complex128[::1]"):
+        out = _fallback(key, eta)
+    return out
+
+
+@njit
+def _finite(z):
+    return np.isfinite(z.real) and np.isfinite(z.imag)
+
+
+_NEWTON = ("Tuple((complex128[::1], boolean[::1], int64[::1], float64[::1],"
+           " complex128[:, :, ::1], complex128[:, :, ::1]))"
+           "(float64[:, ::1], boolean, int64, complex128[::1], float64, int64, float64,"
+           " boolean, float64, int64[::1], int64[::1], float64[::1], float64, float64, float64)")
+
+
+@numba.njit(_NEWTON, cache=True, error_model="numpy")   # callbacks: no nogil
+def newton(G, theo_on, key, eta0, tol, maxiter, atol, squared, floor,
+           rows, cols, vals, l1, l2, gap_min):
+    """:func:`foldwing_core.solve.newton`, step for step, compiled: the same
+    lock-step iterations (one Theodorsen call per iteration, through the
+    callbacks of ``key``), the same step rules, the same outputs."""
+    n = eta0.size
+    eta = eta0.copy()
+    conv = np.zeros(n, np.bool_)
+    iters = np.full(n, maxiter, np.int64)
+    last = np.full(n, np.inf)
+    D_last = np.zeros((n, 12, 12), np.complex128)
+    S_last = np.zeros((n, 24, 12), np.complex128)
+    step_prev = np.zeros(n, np.complex128)
+    multiple = np.zeros(n, np.bool_)     # a step was ever doubled: near a multiple root
+    capped = np.zeros(n, np.bool_)       # the last step was cut to |η|/2
+    active = np.arange(n)
+    na = n
+    f = np.empty(3 * n, np.complex128)
+    Ds = np.empty((3 * n, 12, 12), np.complex128)
+    Ss = np.empty((3 * n, 24, 12), np.complex128)
+    for it in range(1, maxiter + 1):
+        m = na
+        pts = np.empty(3 * m, np.complex128)
+        h = np.empty(m)
+        scale = np.empty(m)
+        for j in range(m):
+            e = eta[active[j]]
+            scale[j] = max(abs(e), floor)
+            h[j] = 1e-7 * scale[j]
+            pts[j] = e
+            pts[m + j] = e + h[j]
+            pts[2 * m + j] = e - h[j]
+        if squared:
+            pts = np.sqrt(pts)
+        theo = _theodorsen_cb(key, pts) if theo_on else np.zeros(3 * m, np.complex128)
+        fill(G, theo, pts, rows, cols, vals, l1, l2, gap_min, f, Ds, Ss)
+        nbad = 0
+        for j in range(3 * m):
+            if np.isnan(f[j].real) or np.isnan(f[j].imag):
+                nbad += 1
+        if nbad:                         # confluent basis: the transfer matrix
+            where = np.empty(nbad, np.int64)
+            q = 0
+            for j in range(3 * m):
+                if np.isnan(f[j].real) or np.isnan(f[j].imag):
+                    where[q] = j
+                    q += 1
+            fb = _fallback_cb(key, pts[where])
+            for q in range(nbad):
+                f[where[q]] = fb[q]
+        keep = 0
+        for j in range(m):
+            k = active[j]
+            ref = f[j].real
+            F0 = np.exp(f[j] - ref)
+            dF = (np.exp(f[m + j] - ref) - np.exp(f[2 * m + j] - ref)) / (2 * h[j])
+            step = -F0 / dF
+            bad = not (_finite(step) and _finite(dF))
+            if bad:
+                step = 0j
+            sp = step_prev[k]
+            a_step = abs(step)
+            ratio = a_step / abs(sp)     # nan or inf where sp = 0: no rate yet
+            double = (ratio > 0.4) and (ratio < 0.6) and (abs(np.angle(step / sp)) < 0.2)
+            near_multiple = multiple[k] or double
+            multiple[k] = near_multiple
+            quad = ((ratio < 0.1) and (a_step <= 1e-4 * scale[j]) and not near_multiple
+                    and not capped[k])
+            err_after = ratio * ratio * a_step if quad else np.inf
+            if double:
+                step *= 2.0              # multiplicity-2 acceleration
+                a_step = abs(step)
+            big = a_step > 0.5 * scale[j]
+            if big:
+                step *= 0.5 * scale[j] / a_step
+                a_step = abs(step)
+            capped[k] = big
+            e = eta[k] + step
+            eta[k] = e
+            step_prev[k] = step
+            lim = max(tol * abs(e), atol)
+            done = ((a_step <= lim) or (err_after <= 1e-3 * lim)) and not bad
+            D_last[k] = Ds[j]
+            S_last[k] = Ss[j]
+            if done:
+                conv[k] = True
+            if done or bad:
+                iters[k] = it
+                last[k] = np.inf if bad else a_step
+            else:
+                active[keep] = k
+                keep += 1
+        na = keep
+        if na == 0:
+            break
+    for j in range(na):
+        last[active[j]] = abs(step_prev[active[j]])
+    return eta, conv, iters, last, D_last, S_last

@@ -16,11 +16,12 @@ after an install pays the compile.
 from __future__ import annotations
 
 import functools
+import itertools
 import os
 
 import numpy as np
 
-__all__ = ["available", "evaluate", "sparse"]
+__all__ = ["available", "evaluate", "newton", "sparse"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -32,7 +33,7 @@ def _compiled():
         from . import jit               # imports numba; compiles or loads the disk cache
     except ImportError:
         return None
-    return jit.batch
+    return jit
 
 
 def available() -> bool:
@@ -59,7 +60,7 @@ def evaluate(G, theo, eta, R_sparse, l1, l2, gap_min):
     confluence gap of :data:`~foldwing_core.boundary.CONFLUENCE_GAP`.
     """
     rows, cols, vals = R_sparse
-    return _compiled()(_exact(G, np.float64), _exact(theo, np.complex128),
+    return _compiled().batch(_exact(G, np.float64), _exact(theo, np.complex128),
                        _exact(eta, np.complex128), rows, cols, vals,
                        float(l1), float(l2), float(gap_min))
 
@@ -68,3 +69,26 @@ def _exact(a, dtype):
     """``a`` as the kernel's one signature has it: C-contiguous, writable (a
     read-only array is another numba type, and would cost a compile)."""
     return np.require(a, dtype, ("C", "W"))
+
+
+_KEYS = itertools.count()
+
+
+def newton(G, theodorsen, fallback, eta0, tol, maxiter, atol, squared, floor,
+           R_sparse, l1, l2, gap_min):
+    """:func:`foldwing_core.solve.newton` compiled: the same iterations and
+    outputs, (eta, converged, iterations, step, D, S).  ``theodorsen``
+    (η → D(ηc/2U), or None for a model without) and ``fallback`` (η → log F
+    from the transfer matrix) are called back from the compiled loop, once
+    per iteration at most."""
+    jit = _compiled()
+    key = next(_KEYS)
+    jit.CALLBACKS[key] = (theodorsen, fallback)
+    try:
+        rows, cols, vals = R_sparse
+        return jit.newton(_exact(G, np.float64), theodorsen is not None, key,
+                          _exact(np.atleast_1d(eta0), np.complex128), float(tol), int(maxiter),
+                          float(atol), bool(squared), float(floor), rows, cols, vals,
+                          float(l1), float(l2), float(gap_min))
+    finally:
+        del jit.CALLBACKS[key]

@@ -22,7 +22,11 @@ import numpy as np
 from . import budget
 from .aero import STEADY, AeroModel, check_model
 from .budget import SolverError, SolverTimeout, budgeted
-from .boundary import boundary_matrix, characteristic, characteristic_and_basis
+from . import kernel
+from .aero import theodorsen
+from .boundary import (CONFLUENCE_GAP, boundary_matrix, characteristic, characteristic_and_basis,
+                       characteristic_tm, sparse_functionals)
+from .spatial import gamma_polynomials
 from .brent import brentq
 from .params import MAX_SPEED, Wing, check_wing, complex_grid, integer, real, short
 from .threads import one_blas_thread
@@ -112,6 +116,9 @@ def newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: int
     at √s; the steady F is a function of η² alone (model.md §7), so its pair
     ±η is one simple root s.  ``floor``: the smallest scale of the unknown
     (its unit) for the difference step and the step cap near 0."""
+    if kernel.available():
+        budget.check()
+        return _newton_compiled(wing, aero, U, eta0, tol, maxiter, atol, squared, floor)
     eta = np.array(np.atleast_1d(eta0), dtype=complex)
     n = eta.size
     conv = np.zeros(n, bool)
@@ -179,6 +186,22 @@ def newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: int
     if active.size and stop is not None:
         D_last[active], S_last[active] = D[:m][~stop], S[:m][~stop]
     return eta, conv, iters, last, D_last, S_last
+
+
+def _newton_compiled(wing, aero, U, eta0, tol, maxiter, atol, squared, floor):
+    """:func:`newton` through the compiled kernel (foldwing_core/kernel.py)."""
+    model = check_model(aero)
+    L = wing.span
+    theo = None
+    if model.theodorsen and U > 0:
+        factor = wing.c / (2.0 * U)
+
+        def theo(eta):
+            return theodorsen(eta * factor)
+    return kernel.newton(gamma_polynomials(wing, model, float(U)), theo,
+                         lambda eta: characteristic_tm(wing, model, eta, U),
+                         eta0, tol, maxiter, atol, squared, floor, sparse_functionals(wing),
+                         wing.l1 / L, wing.l2 / L, CONFLUENCE_GAP)
 
 
 def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,

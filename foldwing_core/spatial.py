@@ -36,7 +36,7 @@ def gammas(wing: Wing, aero: str, eta, U: float):
     if np.ndim(U):
         return gammas_direct(wing, model, eta, U)
     eta = np.asarray(eta, dtype=complex)
-    G = _gamma_polynomials(wing, model, float(U))
+    G = gamma_polynomials(wing, model, float(U))
     e = eta.ravel()
     if model.theodorsen and U > 0:
         with np.errstate(over="ignore", invalid="ignore"):     # U → 0: η̄ → ∞ is handled
@@ -48,7 +48,7 @@ def gammas(wing: Wing, aero: str, eta, U: float):
 
 
 @functools.lru_cache(maxsize=64)
-def _gamma_polynomials(wing: Wing, aero, U: float) -> np.ndarray:
+def gamma_polynomials(wing: Wing, aero, U: float) -> np.ndarray:
     """G (4, 5): γ_i = G[i] @ [1, η, η², D, Dη] (Eq. M19 with the loads of aero.py).
     Cached: a continuation step evaluates F a few times at one speed."""
     P = load_polynomials(aero, U, wing.c, wing.a, wing.rho_inf)

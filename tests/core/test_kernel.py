@@ -16,7 +16,7 @@ import sys
 import numpy as np
 import pytest
 
-from foldwing_core import boundary, kernel, presets
+from foldwing_core import boundary, kernel, modes, presets
 from foldwing_core.aero import MODELS
 from helpers import random_wings
 
@@ -72,3 +72,37 @@ def test_foldwing_kernel_numpy_switches_it_off():
     assert out["numpy"][0] == "False" and out[""][0] == "True"
     # the same flutter speed from both paths, to the solver's tolerance
     assert abs(float(out["numpy"][1]) / float(out[""][1]) - 1) < 1e-8
+
+
+@pytest.mark.parametrize("aero", MODELS)
+def test_compiled_newton_takes_the_numpy_newtons_steps(aero, monkeypatch):
+    """solve.newton compiled and in numpy, from the same perturbed starts: the
+    same convergence flags and iteration counts, roots to 1e-11 (both stop
+    within the 1e-10 tolerance; they differ by round-off in the last step),
+    the same mode signatures (to the ~1e-6 of one inverse iteration)."""
+    from foldwing_core import eigenvalues, solve
+    squared = aero == "steady"
+    for wing in WINGS[:4]:
+        for U in (0.0, 12.0, 35.0):
+            start = eigenvalues(wing, aero, U, 5) * (1 + 0.02 * (1 + 1j))
+            start = start ** 2 if squared else start
+            ours = solve.newton(wing, aero, U, start, maxiter=25, squared=squared)
+            with monkeypatch.context() as m:
+                m.setattr(kernel, "available", lambda: False)
+                ref = solve.newton(wing, aero, U, start, maxiter=25, squared=squared)
+            assert np.array_equal(ours[1], ref[1]) and np.array_equal(ours[2], ref[2])
+            assert np.abs(ours[0] / ref[0] - 1).max() < 1e-11
+            # D and S depend on the (arbitrary) order of the spatial roots, the
+            # mode signature taken from them does not
+            a = modes.signature_near_root(ours[4], ours[5])
+            b = modes.signature_near_root(ref[4], ref[5])
+            assert (np.abs(np.einsum("ni,ni->n", a.conj(), b)) > 1 - 1e-6).all()
+
+
+def test_compiled_newton_falls_back_at_a_confluence():
+    """A start at η = 0 (λ̂ = 0: no exponential basis) is evaluated through the
+    transfer-matrix callback inside the compiled loop: finite, converged like numpy's."""
+    from foldwing_core import solve
+    wing = presets.duke(0.5)
+    out = solve.newton(wing, "unsteady", 10.0, np.array([0.0 + 0j, 25j]), maxiter=25)
+    assert np.isfinite(out[0]).all() and np.isfinite(out[3][out[1]]).all()
