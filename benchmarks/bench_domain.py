@@ -2,7 +2,7 @@
 converges, gives the same result for any u_max that covers it, and lets no
 warning escape.
 
-    python benchmarks/bench_domain.py [--step DEG] [--wings N] [--processes P]
+    python benchmarks/bench_domain.py [--step DEG] [--wings N] [--processes P] [--out FILE]
 
 Calls ``flutter(wing(ψ), aero, u_max=u)`` with its defaults otherwise for
 ψ = 0…90° every ``--step`` degrees (default 1), the three models, u_max ∈
@@ -20,6 +20,7 @@ library.  Per-call seconds are wall time inside the worker process.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -88,6 +89,7 @@ def main(argv=None):
     ap.add_argument("--step", type=float, default=1.0, help="fold-angle step, degrees")
     ap.add_argument("--wings", type=int, default=4, help="number of random wings")
     ap.add_argument("--seed", type=int, default=15)
+    ap.add_argument("--out", help="also write every call as a JSON line to this file")
     ap.add_argument("--processes", type=int, default=1,
                     help="worker processes (each call is timed inside its worker)")
     args = ap.parse_args(argv)
@@ -108,6 +110,9 @@ def main(argv=None):
                 print(f"  {len(rows)}/{len(jobs)} calls, {time.perf_counter() - t0:.0f} s",
                       flush=True)
     wall = time.perf_counter() - t0
+    if args.out:
+        with open(args.out, "w") as f:
+            f.writelines(json.dumps(r) + "\n" for r in rows)
     secs = np.array([r["seconds"] for r in rows])
     print(f"wall {wall:.0f} s; per call median {np.median(secs):.2f} s, "
           f"p99 {np.percentile(secs, 99):.2f} s, max {secs.max():.2f} s")
