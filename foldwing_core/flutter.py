@@ -38,6 +38,11 @@ from .threads import one_blas_thread
 __all__ = ["FlutterResult", "Interval", "flutter", "divergence_speed", "stability",
            "flutter_intervals", "speed_grid", "NEUTRAL"]
 
+#: the speed, as a fraction of ω₁c/2 (ω₁ the lowest still-air frequency, rad/s;
+#: reduced frequency 100), at which a mode that grows at the first grid speed
+#: is tested for growth from U = 0+
+FROM_ZERO = 1e-2
+
 #: |Re η| ≤ NEUTRAL·|η| counts as neutral (the steady model's roots are on the
 #: axis to ~1e-15 relative; genuine growth rates near onset are ≥ 1e-4 relative).
 NEUTRAL = 1e-9
@@ -243,14 +248,19 @@ def _axis_extremum(wing, model, U, w0, ref):
     return w, g_star, False
 
 
-def _axis_start(e, row):
-    """Where to look for the extremum of F(iω) for the mode at ``e``: midway to
-    its nearest neighbour on the imaginary axis if ``e`` is on it (its partner
-    in the coalescence), else at Im e (the pair has met: ±σ + iω)."""
+def _axis_start(e, row, other):
+    """Where to look for the extremum of F(iω) for the mode at ``e``: at Im e
+    if the pair has met (±σ + iω); if ``e`` is on the axis and the mode at the
+    other end of the step, ``other``, has met its partner, at Im ``other``
+    (the pair meets between them: its partner may be a mode that is not
+    tracked, one above the highest); else midway to its nearest tracked
+    neighbour on the axis."""
     if abs(e.imag) <= NEUTRAL * abs(e):
         return 0.0                       # a real root: no pair on the axis to meet
     if abs(e.real) > NEUTRAL * abs(e):
         return abs(e.imag)
+    if abs(other.real) > NEUTRAL * abs(other) and abs(other.imag) > NEUTRAL * abs(other):
+        return abs(other.imag)
     axis = [x.imag for x in row if abs(x.real) <= NEUTRAL * abs(x) and x.imag > 0
             and abs(x - e) > 1e-9 * abs(e)]
     if not axis:
@@ -271,7 +281,7 @@ def _coalescence(wing, model, Ua, ea, Ub, eb, row_a, row_b):
     at each speed from its place interpolated between the ends.  Returns
     (U, iω*, converged) or None without a sign change.
     """
-    wa, wb = _axis_start(ea, row_a), _axis_start(eb, row_b)
+    wa, wb = _axis_start(ea, row_a, eb), _axis_start(eb, row_b, ea)
     if not (wa > 0 and wb > 0):
         return None
     ref = characteristic(wing, model, np.array([1j * wb]), Ua)[0].real
@@ -448,15 +458,18 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
         onset = None
         if st[1] == 1:
             # unstable at the first grid speed: from U = 0+ (the quasi-steady
-            # artefact, model.md §3.2) only if already at U = 1e-3 of it;
-            # else its onset lies below the first grid speed (so the result
-            # does not depend on the grid, i.e. on u_max)
-            U0 = 1e-3 * speeds[1]
+            # artefact, model.md §3.2) if it grows already at U0, a speed set
+            # by the wing, not by the grid (so the result does not depend on
+            # u_max); else its onset below the first grid speed is refined.
+            # Re η is first order in U there: the test is its sign, held to a
+            # noise floor far below NEUTRAL (whose band edge, crossed at
+            # NEUTRAL/κ, is no onset), with Newton taken to 1e-13.
+            U0 = min(FROM_ZERO * abs(eta[0, 0]) * wing.c / 2, 0.5 * speeds[1])
             sq = model.undamped
             z, c0, *_ = newton(wing, aero, U0, eta[:1, k] ** 2 if sq else eta[:1, k],
-                                atol=atol, squared=sq)
+                                tol=1e-13, atol=atol, squared=sq)
             e0 = upper_root(z, sq)
-            if stability(e0, aero)[0] == 1 or not c0[0]:
+            if model.growth(e0)[0] > 1e-12 * abs(e0[0]) or not c0[0]:
                 from_zero.append(k)
                 onset = (0.0, eta[0, k])
             else:

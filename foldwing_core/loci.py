@@ -34,6 +34,12 @@ __all__ = ["Loci", "loci", "Tracker", "root_gaps", "refine_near"]
 #: Newton iterations per continuation step (see Tracker._try)
 NEWTON_ITER = 25
 
+#: Steps of h_min repaired by a global search that one call of Tracker.advance
+#: allows before the modes that keep failing are flagged as lost (converged
+#: False) and let the others go on: a tangle of roots that h_max/2¹² does not
+#: resolve (a near triple root, say) is not resolved by creeping through it.
+RESEEDS_MAX = 12
+
 
 @dataclass(frozen=True)
 class Loci:
@@ -312,16 +318,25 @@ class Tracker:
             return abs(a - b) <= 1e-7 * max(abs(a), 1e-300)
         live = [k for k in range(len(z)) if k not in self.exits]
         free = [c for c in cands if not any(same(c, z[k]) for k in live if ok[k])]
+        # what _try refuses, a reseed must not produce: two modes on one root,
+        # or on the two roots of a complex conjugate pair
+        taken = [z[k] for k in live if ok[k]]
+
+        def clash(c):
+            return any(same(c, q) or (same(c, q.conjugate())
+                                      and abs(c.imag) > 1e-9 * abs(c)) for q in taken)
         for k in live:
             if ok[k]:
                 continue
-            if not free:
-                return None
             # a candidate or its conjugate, whichever continues the mode
             opts = [(abs(c - pred[k]), i, c) for i, c in enumerate(free)]
             opts += [(abs(c.conjugate() - pred[k]), i, c.conjugate()) for i, c in enumerate(free)]
+            opts = [o for o in opts if not clash(o[2])]
+            if not opts:
+                return None
             _, i, c = min(opts, key=lambda t: t[0])
             z[k] = c
+            taken.append(c)
             free.pop(i)
         eta = np.sqrt(z) if self.squared else z
         sig = list(end_states(self.wing, self.aero, U, eta)[0])
@@ -336,30 +351,37 @@ class Tracker:
         """
         h_min = h_max / 2 ** 12
         h = getattr(self, "_h", h_max)
+        reseeds = 0
         while self.U < U_target:
             h = min(h, h_max, U_target - self.U)
+            # a mode already lost (flagged in converged) does not hold the
+            # others back: smaller steps did not find it, and would only
+            # creep (steps of h_min for the rest of the range)
+            held = self.converged.copy()
             while True:
                 U = self.U + h
                 pred = self._predict(U)
                 exited = self._exit(U, pred)
                 trial = self._try(U, pred)
-                if not trial[2].all():
+                if not trial[2][held].all():
                     trial = self._split(U, pred, trial) or trial
-                if trial[2].all() or h <= h_min:
+                if trial[2][held].all() or h <= h_min:
                     break
                 for k in exited:             # retry the shorter step with them live
                     del self.exits[k]
                 h *= 0.5
                 self.halvings += 1
-            if not trial[2].all():
-                trial = self._reseed(U, pred, trial) or trial
-                self.reseeds += 1
+            if not trial[2][held].all():
+                if reseeds < RESEEDS_MAX:
+                    trial = self._reseed(U, pred, trial) or trial
+                    self.reseeds += 1
+                reseeds += 1
             z, conv, ok, sig = trial
             self.U_prev2, self.z_prev2 = self.U_prev, self.z_prev
             self.U_prev, self.z_prev = self.U, self.z
             self.U, self.z, self.sig, self.converged = U, z, sig, conv & ok
             self.steps += 1
-            h = min(2.0 * h, h_max) if ok.all() else h_max / 16
+            h = min(2.0 * h, h_max) if ok[held].all() else h_max / 16
         self._h = h
         return self.eta
 

@@ -126,7 +126,8 @@ def test_quasi_steady_onset_below_the_first_grid_speed_is_flutter_for_any_u_max(
     speed, 2 m/s, is past it; main then called the mode unstable from U = 0+
     and reported flutter at 12.92 m/s.  Now the mode is tested at 1e-3 of the
     first grid speed, and the crossing is refined from there (Brent on Re η):
-    every u_max gives the flutter point of a 0.05 m/s grid."""
+    every u_max gives the flutter point of a 0.05 m/s grid.  (Since the full
+    domain benchmark: tested at a speed set by the wing, not by the grid.)"""
     w = presets.duke(math.radians(80))
     fine = flutter(w, "quasi_steady", u_max=10.0, du=0.05)
     assert fine.kind == "flutter" and fine.speed == pytest.approx(1.2407371, rel=1e-6)
@@ -134,3 +135,50 @@ def test_quasi_steady_onset_below_the_first_grid_speed_is_flutter_for_any_u_max(
         r = flutter(w, "quasi_steady", u_max=u_max)
         assert r.converged and r.unstable_from_zero == [] and r.mode == fine.mode
         assert r.speed == pytest.approx(fine.speed, rel=1e-7)
+
+
+def test_unstable_from_zero_does_not_depend_on_the_grid():
+    """Goland, ψ = 0°, quasi-steady: mode 5 grows from U = 0+ at first order,
+    Re η/|η| = 5.8e-7·U (m/s).  The old test at 1e-3 of the first grid speed
+    called it unstable from zero with u_max = 200 (2 m/s grid) but, with
+    u_max = 60, "flutter" at 0.0017 m/s, where 5.8e-7·U crosses the NEUTRAL
+    band (1e-9): an edge of a tolerance, not an onset.  bench_domain found 43
+    such cases.  Now the sign of Re η at a speed set by the wing decides."""
+    w = presets.goland()
+    rs = {u: flutter(w, "quasi_steady", u_max=u) for u in (60.0, 100.0, 200.0)}
+    assert all(r.unstable_from_zero == [5] and r.converged for r in rs.values())
+    assert rs[60.0].kind == "none"
+    assert rs[100.0].speed == pytest.approx(79.6072372, rel=1e-7)
+    assert rs[200.0].speed == pytest.approx(rs[100.0].speed, rel=1e-8)
+
+
+def test_steady_coalescence_with_a_mode_above_the_tracked_ones():
+    """A random wing at ψ = 55°, steady: the highest tracked mode (6th,
+    1122 rad/s) coalesces with the 7th, which is not tracked.  The refinement
+    looked for the pair's extremum of F(iω) midway to the nearest *tracked*
+    neighbour (~400 rad/s) and found another one: U_F 30.74 / 30.53 / 31.05 m/s
+    for u_max 60 / 100 / 200 (36 such cases in bench_domain).  Now it starts
+    at the frequency where the pair has met, at the other end of the step."""
+    w = random_wings(15, 4)[2].replace(psi=math.radians(55))
+    rs = [flutter(w, "steady", u_max=u) for u in (60.0, 100.0, 200.0)]
+    assert all(r.kind == "flutter" and r.mode == 5 and r.converged for r in rs)
+    assert rs[0].frequency == pytest.approx(179.2450567, rel=1e-8)
+    for r in rs:
+        assert r.speed == pytest.approx(30.7396617, rel=1e-8)
+
+
+def test_a_tangle_of_roots_past_the_critical_speed_finishes_and_says_so():
+    """A random wing at ψ = 89°, quasi-steady, u_max = 200: near 121 m/s a
+    complex pair lands on the real axis beside a real root (a near triple
+    root) that steps of h_max/2¹² do not resolve; main crept through it at
+    that step and ran into the 120 s budget.  Now a tracker repairs at most
+    RESEEDS_MAX steps per call from a global search, then flags the modes
+    that keep failing and goes on: the divergence speed of u_max = 60, found
+    in seconds, with converged False for the lost modes beyond it."""
+    w = random_wings(15, 4)[3].replace(psi=math.radians(89))
+    ref = flutter(w, "quasi_steady", u_max=60.0)
+    r = flutter(w, "quasi_steady", u_max=200.0, time_budget=60.0)
+    assert ref.converged and ref.kind == "divergence"
+    assert r.kind == "divergence" and r.speed == pytest.approx(ref.speed, rel=1e-12)
+    assert not r.converged and "did not converge" in r.flag
+    assert not r.loci.converged[r.loci.speeds > 100.0].all()
