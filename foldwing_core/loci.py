@@ -35,10 +35,13 @@ __all__ = ["Loci", "loci", "Tracker", "root_gaps", "refine_near"]
 NEWTON_ITER = 25
 
 #: Steps of h_min repaired by a global search that one call of Tracker.advance
-#: allows before the modes that keep failing are flagged as lost (converged
-#: False) and let the others go on: a tangle of roots that h_max/2¹² does not
-#: resolve (a near triple root, say) is not resolved by creeping through it.
+#: (and one tracker in all, RESEEDS_TOTAL) allows before the modes that keep
+#: failing are flagged as lost (converged False) and let the others go on: a
+#: tangle of roots that h_max/2¹² does not resolve (a near triple root, say)
+#: is not resolved by creeping through it, and a tracker that needs a global
+#: search at every step is past what continuation can follow.
 RESEEDS_MAX = 12
+RESEEDS_TOTAL = 48
 
 
 @dataclass(frozen=True)
@@ -372,7 +375,7 @@ class Tracker:
                 h *= 0.5
                 self.halvings += 1
             if not trial[2][held].all():
-                if reseeds < RESEEDS_MAX:
+                if reseeds < RESEEDS_MAX and self.reseeds < RESEEDS_TOTAL:
                     trial = self._reseed(U, pred, trial) or trial
                     self.reseeds += 1
                 reseeds += 1
