@@ -882,12 +882,29 @@ def _main(argv=None) -> int:
         if ep is not None:
             return _run_plugin(ep, argv[1:])
     args = build_parser().parse_args(argv)
+    if _one_case(args):
+        # numba's start-up (its import and the cached kernel, ~1 s) costs more than
+        # the kernel saves on one fold angle of one model (kernel.py); a user's
+        # own FOLDWING_KERNEL wins
+        os.environ.setdefault("FOLDWING_KERNEL", "numpy")
     with warnings.catch_warnings():
         # The core evaluates log F where F can be exactly 0 (log 0 = -inf is then the
         # right answer) and numpy warns; the converged flags and residuals are the real
         # check, so keep stderr for the user (forked sweep workers inherit the filter).
         warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"foldwing_core\.")
         return _run(args)
+
+
+def _one_case(args) -> bool:
+    """True if the command computes one fold angle of one aerodynamic model."""
+    if getattr(args, "aero", None) == "all":
+        return False
+    if getattr(args, "fold_angle", None) is None:
+        return True
+    try:
+        return len(parse_grid(args.fold_angle, "--fold-angle", "deg")) == 1
+    except ValueError:                   # the command itself says what is wrong
+        return True
 
 
 def _run(args) -> int:

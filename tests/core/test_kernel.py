@@ -106,3 +106,17 @@ def test_compiled_newton_falls_back_at_a_confluence():
     wing = presets.duke(0.5)
     out = solve.newton(wing, "unsteady", 10.0, np.array([0.0 + 0j, 25j]), maxiter=25)
     assert np.isfinite(out[0]).all() and np.isfinite(out[3][out[1]]).all()
+
+
+@pytest.mark.parametrize("angles, compiled", [("30", "False"), ("0,30", "True")])
+def test_cli_one_case_skips_the_kernels_start_up(angles, compiled):
+    """One fold angle of one model: numba's start-up (~1 s) costs more than the
+    kernel saves, so the CLI runs the numpy path (a sweep runs the kernel)."""
+    code = ("import sys\nfrom foldwing_core import cli, kernel\n"
+            f"cli.main(['flutter', '--preset', 'duke', '--fold-angle', '{angles}',"
+            " '--u-max', '20', '--processes', '1'])\n"
+            "print(kernel.available())\n")
+    env = {k: v for k, v in os.environ.items() if k != "FOLDWING_KERNEL"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, check=True,
+                         capture_output=True, text=True).stdout.split()
+    assert out[-1] == compiled
