@@ -444,6 +444,10 @@ def flutter(wing: Wing, aero: str, u_max: float = 100.0, n_modes: int = 6,
         # model, or both on the upper root of a merged pair) cross together
         # (they are one root pair at the interval's end, whatever their start)
         e = eta[i, k]
+        if not (lc.converged[i - 1, k] and lc.converged[i, k]):
+            # a mode the tracker lost (flagged, so the result is not converged):
+            # its η is no root to refine from; the grid speed, as it stands
+            return (speeds[i] if rising else speeds[i - 1]), e, False
         key = (i, rising, float(f"{abs(e):.9e}")) + tuple(np.round(np.abs([e.real, e.imag])
                                                                    / abs(e), 9))
         if key not in memo:

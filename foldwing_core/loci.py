@@ -89,14 +89,16 @@ def root_gaps(z) -> np.ndarray:
     [1.118034, 1.802776, 1.118034]
     """
     z = np.asarray(z, dtype=complex)
-    n = len(z)
-    gaps = np.empty(n)
-    for k in range(n):
-        others = [abs(z[k] - z[j]) for j in range(n) if j != k and np.isfinite(z[j])]
-        if abs(z[k].imag) > 1e-9 * abs(z[k]):       # a real root is its own mirror
-            others.append(2 * abs(z[k].imag))
-        gaps[k] = min(others) if others else abs(z[k])
-    return np.maximum(gaps, 1e-6 * np.nanmax(np.abs(z)))
+    a = np.abs(z)
+    with np.errstate(invalid="ignore"):
+        d = np.abs(z[:, None] - z[None, :])
+        d[:, ~np.isfinite(z)] = np.inf                  # no neighbour at a lost root
+        np.fill_diagonal(d, np.inf)
+        # a real root is its own mirror
+        mirror = np.where(np.abs(z.imag) > 1e-9 * a, 2 * np.abs(z.imag), np.inf)
+        gaps = np.minimum(d.min(axis=1), mirror)
+    gaps = np.where(np.isinf(gaps), a, gaps)             # a lone real root: |z|
+    return np.maximum(gaps, 1e-6 * np.nanmax(a))
 
 
 def _mac(a, b):
