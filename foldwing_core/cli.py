@@ -15,6 +15,7 @@ A new sub-command is a ``_add_<name>`` function registered in
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import math
@@ -27,6 +28,7 @@ import numpy as np
 
 from . import (MODELS, FlutterBoundary, SolverError, __version__, eigenvalues, flutter_boundary,
                loci, mode_shape, natural_frequencies, presets)
+from . import kernel
 from .aero import STEADY, check_model
 from .flutter import stability
 from .params import MAX_POINTS, MAX_SPEED
@@ -882,12 +884,10 @@ def _main(argv=None) -> int:
         if ep is not None:
             return _run_plugin(ep, argv[1:])
     args = build_parser().parse_args(argv)
-    if _one_case(args):
-        # numba's start-up (its import and the cached kernel, ~1 s) costs more than
-        # the kernel saves on one fold angle of one model (kernel.py); a user's
-        # own FOLDWING_KERNEL wins
-        os.environ.setdefault("FOLDWING_KERNEL", "numpy")
-    with warnings.catch_warnings():
+    # numba's start-up (its import and the cached kernel, ~1 s) costs more than the
+    # kernel saves on one fold angle of one model (kernel.py)
+    path = kernel.numpy_path() if _one_case(args) else contextlib.nullcontext()
+    with warnings.catch_warnings(), path:
         # The core evaluates log F where F can be exactly 0 (log 0 = -inf is then the
         # right answer) and numpy warns; the converged flags and residuals are the real
         # check, so keep stderr for the user (forked sweep workers inherit the filter).

@@ -15,13 +15,14 @@ after an install pays the compile.
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import itertools
 import os
 
 import numpy as np
 
-__all__ = ["available", "evaluate", "newton", "sparse"]
+__all__ = ["available", "evaluate", "newton", "numpy_path", "sparse"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -36,9 +37,27 @@ def _compiled():
     return jit
 
 
+_numpy_only = False
+
+
 def available() -> bool:
-    """True if the compiled kernel is in use (numba importable and not switched off)."""
-    return _compiled() is not None
+    """True if the compiled kernel is in use (numba importable, not switched off
+    by FOLDWING_KERNEL=numpy, not inside :func:`numpy_path`)."""
+    return not _numpy_only and _compiled() is not None
+
+
+@contextlib.contextmanager
+def numpy_path():
+    """The numpy path inside the block, without importing numba: for a process
+    whose whole work is smaller than numba's start-up (~1 s; the CLI's one-case
+    commands).  Scoped, not an environment variable: nothing it starts, and
+    nothing after it, is changed."""
+    global _numpy_only
+    before, _numpy_only = _numpy_only, True
+    try:
+        yield
+    finally:
+        _numpy_only = before
 
 
 def sparse(R: np.ndarray):

@@ -111,12 +111,14 @@ def test_compiled_newton_falls_back_at_a_confluence():
 @pytest.mark.parametrize("angles, compiled", [("30", "False"), ("0,30", "True")])
 def test_cli_one_case_skips_the_kernels_start_up(angles, compiled):
     """One fold angle of one model: numba's start-up (~1 s) costs more than the
-    kernel saves, so the CLI runs the numpy path (a sweep runs the kernel)."""
+    kernel saves, so the CLI runs the numpy path and never imports numba (a
+    sweep runs the kernel).  The switch is scoped to the command: after it, the
+    caller's process (a test, a script calling cli.main) has the kernel again."""
     code = ("import sys\nfrom foldwing_core import cli, kernel\n"
             f"cli.main(['flutter', '--preset', 'duke', '--fold-angle', '{angles}',"
             " '--u-max', '20', '--processes', '1'])\n"
-            "print(kernel.available())\n")
+            "print('numba' in sys.modules, kernel.available())\n")
     env = {k: v for k, v in os.environ.items() if k != "FOLDWING_KERNEL"}
     out = subprocess.run([sys.executable, "-c", code], env=env, check=True,
                          capture_output=True, text=True).stdout.split()
-    assert out[-1] == compiled
+    assert out[-2:] == [compiled, "True"]
