@@ -102,19 +102,28 @@ def sparse_functionals(wing: Wing):
     return kernel.sparse(_stacked_functionals(wing))
 
 
+def kernel_args(wing: Wing, aero: str, U: float):
+    """What the compiled kernel needs of (wing, model, U∞): (G, the Theodorsen
+    function of η at U∞ or None for a model without, then the functionals'
+    sparse triplets, ℓ1/L, ℓ2/L and CONFLUENCE_GAP as one tuple)."""
+    model = check_model(aero)
+    theo = None
+    if model.theodorsen and U > 0:
+        factor = wing.c / (2.0 * U)
+
+        def theo(eta):
+            with np.errstate(over="ignore", invalid="ignore"):   # η̄ → ∞ is handled
+                return theodorsen(eta * factor)
+    L = wing.span
+    return (spatial.gamma_polynomials(wing, model, float(U)), theo,
+            (sparse_functionals(wing), wing.l1 / L, wing.l2 / L, CONFLUENCE_GAP))
+
+
 def _compiled(wing: Wing, aero: str, eta, U: float):
     """(log F with nan where the basis is confluent, D, S) from the compiled
     kernel (foldwing_core/kernel.py): the numpy path's arithmetic, per point."""
-    model = check_model(aero)
-    G = spatial.gamma_polynomials(wing, model, float(U))
-    if model.theodorsen and U > 0:
-        with np.errstate(over="ignore", invalid="ignore"):
-            theo = theodorsen(eta * (wing.c / (2.0 * U)))
-    else:
-        theo = np.zeros_like(eta)
-    L = wing.span
-    return kernel.evaluate(G, theo, eta, sparse_functionals(wing), wing.l1 / L, wing.l2 / L,
-                           CONFLUENCE_GAP)
+    G, theo, rest = kernel_args(wing, aero, U)
+    return kernel.evaluate(G, np.zeros_like(eta) if theo is None else theo(eta), eta, *rest)
 
 
 def _spatial(wing: Wing, aero: str, eta, U: float):

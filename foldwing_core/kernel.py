@@ -27,7 +27,7 @@ __all__ = ["available", "evaluate", "newton", "numpy_path", "sparse"]
 
 @functools.lru_cache(maxsize=1)
 def _compiled():
-    """The compiled batch function, or None (no numba, or FOLDWING_KERNEL=numpy)."""
+    """The compiled module (jit.py), or None (no numba, or FOLDWING_KERNEL=numpy)."""
     if os.environ.get("FOLDWING_KERNEL", "").strip().lower() == "numpy":
         return None
     try:
@@ -74,14 +74,14 @@ def evaluate(G, theo, eta, R_sparse, l1, l2, gap_min):
     ``G`` (4, 5): γ_i = G[i] @ [1, η, η², D, Dη]; ``theo`` the Theodorsen
     values D at ``eta`` (zeros for a model without); ``R_sparse`` the
     :func:`sparse` form of the (14, 24) stacked functionals (rows 12, 13 are
-    the η² parts of BC9, BC10);
-    ``l1``, ``l2`` the segment lengths over the span; ``gap_min`` the
-    confluence gap of :data:`~foldwing_core.boundary.CONFLUENCE_GAP`.
+    the η² parts of BC9, BC10); ``l1``, ``l2`` the segment lengths over the
+    span; ``gap_min`` the confluence gap of
+    :data:`~foldwing_core.boundary.CONFLUENCE_GAP`.
     """
     rows, cols, vals = R_sparse
     return _compiled().batch(_exact(G, np.float64), _exact(theo, np.complex128),
-                       _exact(eta, np.complex128), rows, cols, vals,
-                       float(l1), float(l2), float(gap_min))
+                             _exact(eta, np.complex128), rows, cols, vals,
+                             float(l1), float(l2), float(gap_min))
 
 
 def _exact(a, dtype):

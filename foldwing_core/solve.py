@@ -19,14 +19,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import budget
+from . import budget, kernel
 from .aero import STEADY, AeroModel, check_model
 from .budget import SolverError, SolverTimeout, budgeted
-from . import kernel
-from .aero import theodorsen
-from .boundary import (CONFLUENCE_GAP, boundary_matrix, characteristic, characteristic_and_basis,
-                       characteristic_tm, sparse_functionals)
-from .spatial import gamma_polynomials
+from .boundary import (boundary_matrix, characteristic, characteristic_and_basis,
+                       characteristic_tm, kernel_args)
 from .brent import brentq
 from .params import MAX_SPEED, Wing, check_wing, complex_grid, integer, real, short
 from .threads import one_blas_thread
@@ -190,18 +187,9 @@ def newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: int
 
 def _newton_compiled(wing, aero, U, eta0, tol, maxiter, atol, squared, floor):
     """:func:`newton` through the compiled kernel (foldwing_core/kernel.py)."""
-    model = check_model(aero)
-    L = wing.span
-    theo = None
-    if model.theodorsen and U > 0:
-        factor = wing.c / (2.0 * U)
-
-        def theo(eta):
-            return theodorsen(eta * factor)
-    return kernel.newton(gamma_polynomials(wing, model, float(U)), theo,
-                         lambda eta: characteristic_tm(wing, model, eta, U),
-                         eta0, tol, maxiter, atol, squared, floor, sparse_functionals(wing),
-                         wing.l1 / L, wing.l2 / L, CONFLUENCE_GAP)
+    G, theo, rest = kernel_args(wing, aero, U)
+    return kernel.newton(G, theo, lambda eta: characteristic_tm(wing, aero, eta, U),
+                         eta0, tol, maxiter, atol, squared, floor, *rest)
 
 
 def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,
