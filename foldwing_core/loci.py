@@ -326,6 +326,7 @@ class Tracker:
         # what _try refuses, a reseed must not produce: two modes on one root,
         # or on the two roots of a complex conjugate pair
         taken = [z[k] for k in live if ok[k]]
+        gaps = root_gaps(pred)
 
         def clash(c):
             return any(same(c, q) or (same(c, q.conjugate())
@@ -336,7 +337,9 @@ class Tracker:
             # a candidate or its conjugate, whichever continues the mode
             opts = [(abs(c - pred[k]), i, c) for i, c in enumerate(free)]
             opts += [(abs(c.conjugate() - pred[k]), i, c.conjugate()) for i, c in enumerate(free)]
-            opts = [o for o in opts if not clash(o[2])]
+            # not beyond the neighbours (the bound of a non-strict _try): a root
+            # farther than that is not this mode's, however alone it is
+            opts = [o for o in opts if not clash(o[2]) and o[0] <= gaps[k]]
             if not opts:
                 return None
             _, i, c = min(opts, key=lambda t: t[0])

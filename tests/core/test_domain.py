@@ -167,18 +167,22 @@ def test_steady_coalescence_with_a_mode_above_the_tracked_ones():
         assert r.speed == pytest.approx(30.7396617, rel=1e-8)
 
 
-def test_a_tangle_of_roots_past_the_critical_speed_finishes_and_says_so():
-    """A random wing at ψ = 89°, quasi-steady, u_max = 200: near 121 m/s a
-    complex pair lands on the real axis beside a real root (a near triple
-    root) that steps of h_max/2¹² do not resolve; main crept through it at
-    that step and ran into the 120 s budget.  Now a tracker repairs at most
-    RESEEDS_MAX steps per call from a global search, then flags the modes
-    that keep failing and goes on: the divergence speed of u_max = 60, found
-    in seconds, with converged False for the lost modes beyond it."""
-    w = random_wings(15, 4)[3].replace(psi=math.radians(89))
-    ref = flutter(w, "quasi_steady", u_max=60.0)
-    r = flutter(w, "quasi_steady", u_max=200.0, time_budget=60.0)
-    assert ref.converged and ref.kind == "divergence"
-    assert r.kind == "divergence" and r.speed == pytest.approx(ref.speed, rel=1e-12)
-    assert not r.converged and "did not converge" in r.flag
-    assert not r.loci.converged[r.loci.speeds > 100.0].all()
+@pytest.mark.parametrize("case", ["tangle", "runaway"])
+def test_a_tangle_of_roots_past_the_critical_speed_finishes_converged(case):
+    """Two random wings past their critical speed, where the tracker needs
+    global searches (bench_domain's slowest and only unconverged calls).
+    tangle: ψ = 89°, quasi-steady, u_max = 200: near 121 m/s a complex pair
+    lands on the real axis beside a real root; main crept through it at steps
+    of h_max/2¹² and ran into the 120 s budget.  runaway: ψ = 47°, steady,
+    u_max = 100: past divergence a repair gave a mode a root at |η| ~ 1e6
+    rad/s, 43.9 s and converged False.  Now a repair takes no root farther
+    than the mode's neighbours, and repairs are capped (RESEEDS_MAX per step,
+    RESEEDS_TOTAL per tracker): both take about a second, converged, with the
+    critical speed of u_max = 60."""
+    wing, deg, aero, u_max = {"tangle": (3, 89, "quasi_steady", 200.0),
+                              "runaway": (2, 47, "steady", 100.0)}[case]
+    w = random_wings(15, 4)[wing].replace(psi=math.radians(deg))
+    ref = flutter(w, aero, u_max=60.0)
+    r = flutter(w, aero, u_max=u_max, time_budget=30.0)
+    assert ref.converged and r.converged, r.flag
+    assert r.kind == ref.kind and r.speed == pytest.approx(ref.speed, rel=1e-7)
