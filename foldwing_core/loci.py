@@ -337,9 +337,11 @@ class Tracker:
             # a candidate or its conjugate, whichever continues the mode
             opts = [(abs(c - pred[k]), i, c) for i, c in enumerate(free)]
             opts += [(abs(c.conjugate() - pred[k]), i, c.conjugate()) for i, c in enumerate(free)]
-            # not beyond the neighbours (the bound of a non-strict _try): a root
-            # farther than that is not this mode's, however alone it is
-            opts = [o for o in opts if not clash(o[2]) and o[0] <= gaps[k]]
+            # not beyond the neighbours or the mode's own size: a root farther
+            # than that is not this mode's (past divergence, a root at |η| ~ 1e6
+            # rad/s was given to a mode at ~1e3)
+            reach = max(gaps[k], abs(pred[k]))
+            opts = [o for o in opts if not clash(o[2]) and o[0] <= reach]
             if not opts:
                 return None
             _, i, c = min(opts, key=lambda t: t[0])
