@@ -255,11 +255,11 @@ def _axis_start(e, row, other):
     (the pair meets between them: its partner may be a mode that is not
     tracked, one above the highest); else midway to its nearest tracked
     neighbour on the axis."""
-    if abs(e.imag) <= NEUTRAL * abs(e):
+    if _is_real(e):
         return 0.0                       # a real root: no pair on the axis to meet
     if abs(e.real) > NEUTRAL * abs(e):
         return abs(e.imag)
-    if abs(other.real) > NEUTRAL * abs(other) and abs(other.imag) > NEUTRAL * abs(other):
+    if not _is_real(other) and abs(other.real) > NEUTRAL * abs(other):
         return abs(other.imag)
     axis = [x.imag for x in row if abs(x.real) <= NEUTRAL * abs(x) and x.imag > 0
             and abs(x - e) > 1e-9 * abs(e)]
