@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-__all__ = ["available", "evaluate", "newton", "numpy_path", "sparse"]
+__all__ = ["available", "evaluate", "newton", "numpy_path", "rule", "sparse"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -58,6 +58,24 @@ def numpy_path():
         yield
     finally:
         _numpy_only = before
+
+
+_RULES = {}
+
+
+def rule(fn):
+    """``fn`` compiled, or ``fn`` itself on the numpy path: for the tracker's
+    per-step rules, written once as loops over a few modes (plain Python that
+    numba compiles).  Compiled lazily and cached on disk next to ``fn``'s own
+    module, so an edit of that module recompiles it (a function compiled into
+    one in jit.py would keep a stale copy: numba's cache checks only the
+    caller's file)."""
+    if not available():
+        return fn
+    out = _RULES.get(fn)
+    if out is None:
+        out = _RULES[fn] = _compiled().njit(fn)
+    return out
 
 
 def sparse(R: np.ndarray):

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .aero import STEADY, AeroModel, check_model
+from . import kernel
 from .boundary import characteristic_tm
 from .brent import brentq
 from .budget import SolverTimeout, budgeted
@@ -88,21 +89,86 @@ def root_gaps(z) -> np.ndarray:
     >>> root_gaps(np.array([1j, 3j, -1 + 1.5j])).round(6).tolist()
     [1.118034, 1.802776, 1.118034]
     """
-    z = np.asarray(z, dtype=complex)
+    return kernel.rule(_gaps)(np.ascontiguousarray(z, dtype=complex))
+
+
+# The tracker's per-step rules are written as loops over the modes, not as
+# numpy expressions: the same source runs as Python on the numpy path and is
+# compiled by the kernel (kernel.rule), where a step's few modes cost
+# microseconds instead of the ~100 numpy calls of the vectorised form.
+
+def _gaps(z):
+    """:func:`root_gaps` of a 1-D complex array (a nan root has a nan gap)."""
+    n = z.size
     a = np.abs(z)
-    with np.errstate(invalid="ignore"):
-        d = np.abs(z[:, None] - z[None, :])
-        d[:, ~np.isfinite(z)] = np.inf                  # no neighbour at a lost root
-        np.fill_diagonal(d, np.inf)
+    floor = 1e-6 * np.nanmax(a) if n else 0.0
+    out = np.empty(n)
+    for i in range(n):
+        best = np.inf
+        for j in range(n):                       # no neighbour at a lost root
+            if j != i and np.isfinite(z[j].real) and np.isfinite(z[j].imag):
+                d = abs(z[i] - z[j])
+                if not d >= best:                # nan propagates
+                    best = d
+                    if d != d:
+                        break
         # a real root is its own mirror
-        mirror = np.where(np.abs(z.imag) > 1e-9 * a, 2 * np.abs(z.imag), np.inf)
-        gaps = np.minimum(d.min(axis=1), mirror)
-    gaps = np.where(np.isinf(gaps), a, gaps)             # a lone real root: |z|
-    return np.maximum(gaps, 1e-6 * np.nanmax(a))
+        if abs(z[i].imag) > 1e-9 * a[i] and 2 * abs(z[i].imag) < best:
+            best = 2 * abs(z[i].imag)
+        if best == np.inf:                       # a lone real root: |z|
+            best = a[i]
+        out[i] = best if not best < floor else floor
+    return out
 
 
-def _mac(a, b):
-    return abs(np.vdot(a, b)) ** 2
+def _judge(z, conv, pred, z_cur, live, gaps, strict, sig, sig_prev, solved):
+    """Which modes of a trial step are accepted (Tracker._try): converged,
+    moved no farther than allowed from the prediction ``pred`` (``z_cur`` the
+    last accepted roots), no two on one root, and — if ``strict`` and all pass —
+    the ``solved`` ones correlated with their previous signature."""
+    n = z.size
+    ok = np.zeros(n, np.bool_)
+    real = np.zeros(n, np.bool_)
+    move = np.empty(n)
+    for k in range(n):
+        real[k] = abs(z_cur[k].imag) <= 1e-9 * abs(z_cur[k])
+        move[k] = abs(z[k] - pred[k])
+        if not strict:
+            # a restart off a collision: the root may be far from the
+            # prediction (a square-root branch), but not beyond the neighbours
+            lim = gaps[k]
+        elif real[k]:
+            # a real root may have an untracked real neighbour (a partner born
+            # at η = 0 from the branch cut, or the other root of a split pair):
+            # a corrector larger than half the predictor's own step is a jump to it
+            lim = min(0.5 * gaps[k], max(0.5 * abs(pred[k] - z_cur[k]), 0.02 * gaps[k]))
+        else:
+            lim = 0.5 * gaps[k]
+        ok[k] = conv[k] and (move[k] <= lim or not live[k])
+    # two modes on one root collide.  Two modes on the two roots of one
+    # conjugate pair are legitimate only if they were that pair, or both
+    # real, before: two real roots (steady: two real s) merge into a pair
+    for i in range(n):
+        if not live[i]:
+            continue
+        for j in range(i):
+            if not live[j]:
+                continue
+            tol = 1e-7 * abs(z[i])
+            same = abs(z[i] - z[j]) <= tol
+            was_pair = (real[i] and real[j]) or (
+                abs(z_cur[i] - z_cur[j].conjugate()) <= 1e-6 * abs(z_cur[i]))
+            mirror = (abs(z[i] - z[j].conjugate()) <= tol
+                      and abs(z[i].imag) > 1e-9 * abs(z[i]) and not was_pair)
+            if same or mirror:
+                ok[i] = False
+                ok[j] = False
+    if strict and ok.all():
+        for k in range(n):
+            if solved[k] and move[k] > 1e-3 * gaps[k]:
+                if abs(np.vdot(sig[k], sig_prev[k])) ** 2 < 0.8:
+                    ok[k] = False
+    return ok
 
 
 def upper_root(z, squared):
@@ -148,7 +214,7 @@ class Tracker:
     aero: AeroModel
     U: float
     z: np.ndarray
-    sig: list
+    sig: np.ndarray                  # (n, 24) end-state signatures (modes.end_states)
     U_prev: float | None = None
     z_prev: np.ndarray | None = None
     U_prev2: float | None = None
@@ -177,7 +243,7 @@ class Tracker:
         aero = check_model(aero)
         omega = still_air_roots(wing, aero, n)
         eta = 1j * omega
-        sig = list(end_states(wing, aero, 0.0, eta)[0])
+        sig = np.ascontiguousarray(end_states(wing, aero, 0.0, eta)[0])
         z = -(omega ** 2) + 0j if aero.undamped else eta
         return cls(wing, aero, 0.0, z, sig, converged=np.ones(n, bool),
                    z0_scale=float(abs(z[0])))
@@ -214,50 +280,22 @@ class Tracker:
         starts = pred if starts is None else starts
         live = np.array([k not in self.exits for k in range(len(pred))])
         if base is None:
-            solve = np.nonzero(live)[0]
-            z, conv, sig = pred.copy(), ~live, list(self.sig)
+            solved = live
+            z, conv, sig = pred.copy(), ~live, self.sig.copy()
         else:
-            solve = np.nonzero(~base[2] & live)[0]
-            z, conv, sig = base[0].copy(), base[1].copy(), list(base[3])
+            solved = ~base[2] & live
+            z, conv, sig = base[0].copy(), base[1].copy(), base[3].copy()
+        idx = np.nonzero(solved)[0]
         atol = 1e-10 * abs(self.z0_scale)
-        e, c, _, _, D, S = newton(self.wing, self.aero, U, starts[solve],
+        e, c, _, _, D, S = newton(self.wing, self.aero, U, starts[idx],
                                    maxiter=NEWTON_ITER, atol=atol, squared=self.squared,
                                    floor=max(1e-3, 1e-6 * self.z0_scale))
-        z[solve], conv[solve] = e, c
+        z[idx], conv[idx] = e, c
         # the signature from the last Newton evaluation, within one step of the root
-        for k, q in zip(solve, signature_near_root(D, S)):
-            sig[k] = q
-        gaps = root_gaps(pred)
-        move = np.abs(z - pred)
-        # a real root may have an untracked real neighbour (a partner born at
-        # η = 0 from the branch cut, or the other root of a split pair): a
-        # corrector larger than half the predictor's own step is a jump to it
-        real = np.abs(self.z.imag) <= 1e-9 * np.abs(self.z)
-        lim = np.where(real, np.minimum(0.5 * gaps, np.maximum(0.5 * np.abs(pred - self.z),
-                                                                 0.02 * gaps)), 0.5 * gaps)
-        # not strict (a restart off a collision): the root may be far from the
-        # prediction (a square-root branch), but not beyond the neighbours
-        ok = conv & ((move <= (lim if strict else gaps)) | ~live)
-        # two modes on one root collide.  Two modes on the two roots of one
-        # conjugate pair are legitimate only if they were that pair, or both
-        # real, before: two real roots (steady: two real s) merge into a pair
-        for i in np.nonzero(live)[0]:
-            for j in range(i):
-                if not live[j]:
-                    continue
-                tol = 1e-7 * abs(z[i])
-                same = abs(z[i] - z[j]) <= tol
-                was_pair = (real[i] and real[j]) or (
-                    abs(self.z[i] - self.z[j].conjugate()) <= 1e-6 * abs(self.z[i]))
-                mirror = (abs(z[i] - z[j].conjugate()) <= tol
-                          and abs(z[i].imag) > 1e-9 * abs(z[i]) and not was_pair)
-                if same or mirror:
-                    ok[i] = ok[j] = False
+        sig[idx] = signature_near_root(D, S)
+        ok = kernel.rule(_judge)(z, conv, pred, self.z, live, root_gaps(pred), strict,
+                                 sig, self.sig, solved)
         z[~live] = complex("nan")
-        if ok.all() and strict:
-            for k in solve:
-                if _mac(sig[k], self.sig[k]) < 0.8 and move[k] > 1e-3 * gaps[k]:
-                    ok[k] = False
         return z, conv, ok, sig
 
     def _split(self, U, pred, trial):
@@ -349,7 +387,7 @@ class Tracker:
             taken.append(c)
             free.pop(i)
         eta = np.sqrt(z) if self.squared else z
-        sig = list(end_states(self.wing, self.aero, U, eta)[0])
+        sig = np.ascontiguousarray(end_states(self.wing, self.aero, U, eta)[0])
         return z, np.ones(len(z), bool), np.ones(len(z), bool), sig
 
     def advance(self, U_target: float, h_max: float):

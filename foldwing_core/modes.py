@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernel
 from .aero import check_model
 from .boundary import boundary_matrix
 from .params import MAX_POINTS, MAX_SPEED, Wing, check_wing, grid, integer, real, short
@@ -82,16 +83,28 @@ _PROBE = np.random.default_rng(12).normal(size=12) + 1j * np.random.default_rng(
 def signature_near_root(D, S):
     """The signature alone, for D within a Newton step of singular: one step
     of inverse iteration (an LU solve, ~5x cheaper than the SVD) gives the
-    null vector to ~σ_min/σ_2 ≲ 1e-6; SVD where the solve breaks down."""
-    b = np.broadcast_to(_PROBE, D.shape[:2])
-    try:
-        with np.errstate(all="ignore"):
-            C = np.linalg.solve(D, b[..., None])[..., 0]
-        if np.all(np.isfinite(C)):
-            return _unit(S, C)
-    except np.linalg.LinAlgError:
-        pass
-    return _signature(D, S)[0]
+    null vector to ~σ_min/σ_2 ≲ 1e-6; SVD where the solve breaks down, zeros
+    where D is not finite (no shape: it correlates with nothing)."""
+    return kernel.rule(_near_root)(np.ascontiguousarray(D), np.ascontiguousarray(S), _PROBE)
+
+
+def _near_root(D, S, probe):
+    """:func:`signature_near_root`, a loop over the points (kernel.rule compiles it)."""
+    n = D.shape[0]
+    out = np.zeros((n, S.shape[1]), np.complex128)
+    for m in range(n):
+        if not np.all(np.isfinite(D[m])):
+            continue
+        C = np.full(D.shape[1], np.nan + 0j)
+        try:
+            C = np.linalg.solve(D[m], probe)
+        except Exception:                # singular to machine precision
+            pass
+        if not np.all(np.isfinite(C)):
+            C = np.linalg.svd(D[m])[2][-1].conj()
+        q = S[m] @ C
+        out[m] = q / np.linalg.norm(q)
+    return out
 
 
 @one_blas_thread

@@ -8,6 +8,7 @@ and far above the ~1e-14 seen.  Both must also agree on *where* the basis is
 abandoned for the transfer matrix (nan), or the two paths would take
 different branches near a confluence.
 """
+import importlib
 import math
 import os
 import subprocess
@@ -122,3 +123,137 @@ def test_cli_one_case_skips_the_kernels_start_up(angles, compiled):
     out = subprocess.run([sys.executable, "-c", code], env=env, check=True,
                          capture_output=True, text=True).stdout.split()
     assert out[-2:] == [compiled, "True"]
+
+
+# --------------------------------------------------------------------------- the tracker's rules
+# loci._gaps, loci._judge and modes._near_root are one source for both paths:
+# plain Python on the numpy path, compiled by kernel.rule.  The tests pin both
+# to references written here and to each other.
+loci_module = importlib.import_module("foldwing_core.loci")   # the package's loci is the function
+
+def _gaps_reference(z):
+    """root_gaps as a vectorised formula (the form before it became a rule)."""
+    a = np.abs(z)
+    with np.errstate(invalid="ignore"):
+        d = np.abs(z[:, None] - z[None, :])
+        d[:, ~np.isfinite(z)] = np.inf
+        np.fill_diagonal(d, np.inf)
+        mirror = np.where(np.abs(z.imag) > 1e-9 * a, 2 * np.abs(z.imag), np.inf)
+        gaps = np.minimum(d.min(axis=1), mirror)
+    gaps = np.where(np.isinf(gaps), a, gaps)
+    return np.maximum(gaps, 1e-6 * np.nanmax(a))
+
+
+def _random_roots(rng, n):
+    z = rng.normal(size=n) * 10 ** rng.uniform(-2, 3, n) + 1j * rng.uniform(0, 1e3, n)
+    kind = rng.integers(0, 5, n)
+    z[kind == 0] = z[kind == 0].real                       # real roots
+    for i in np.nonzero(kind == 1)[0]:                      # a mirror of another
+        z[i] = z[rng.integers(n)].conjugate()
+    for i in np.nonzero(kind == 2)[0]:                      # a near-duplicate
+        z[i] = z[rng.integers(n)] * (1 + 1e-9 * rng.normal())
+    if rng.uniform() < 0.2:
+        z[rng.integers(n)] = complex("nan")                 # a mode that exited
+    return z
+
+
+def test_root_gaps_rule_matches_the_vectorised_formula_on_both_paths():
+    rng = np.random.default_rng(5)
+    compiled = kernel.rule(loci_module._gaps)
+    assert compiled is not loci_module._gaps
+    for _ in range(2000):
+        z = _random_roots(rng, int(rng.integers(1, 9)))
+        if np.isnan(z).all():
+            continue
+        ref = _gaps_reference(z)
+        # |z| as Python's abs and numpy's hypot: a last-bit difference
+        np.testing.assert_allclose(loci_module._gaps(z), ref, rtol=1e-15)
+        np.testing.assert_allclose(compiled(z), ref, rtol=1e-15)
+
+
+def _judge_args(rng):
+    n = int(rng.integers(2, 8))
+    z_cur = _random_roots(rng, n)
+    z_cur[np.isnan(z_cur)] = 1j
+    pred = z_cur * (1 + 0.01 * (rng.normal(size=n) + 1j * rng.normal(size=n)))
+    from foldwing_core.loci import root_gaps
+    gaps = root_gaps(pred)
+    z = pred + gaps * 10 ** rng.uniform(-4, 0.3, n) * np.exp(2j * np.pi * rng.uniform(size=n))
+    if rng.uniform() < 0.3:                                 # two modes on one root
+        i, j = rng.choice(n, 2, replace=False)
+        z[i] = z[j]
+    if rng.uniform() < 0.3:                                 # on a conjugate pair
+        i, j = rng.choice(n, 2, replace=False)
+        z[i] = z[j].conjugate()
+    conv = rng.uniform(size=n) < 0.9
+    live = rng.uniform(size=n) < 0.9
+    sig_prev = rng.normal(size=(n, 24)) + 1j * rng.normal(size=(n, 24))
+    sig_prev /= np.linalg.norm(sig_prev, axis=1, keepdims=True)
+    sig = sig_prev + rng.uniform(0, 1.5) * (rng.normal(size=(n, 24)) + 1j * rng.normal(size=(n, 24))) / 5
+    sig /= np.linalg.norm(sig, axis=1, keepdims=True)
+    return z, conv, pred, z_cur, live, gaps, bool(rng.uniform() < 0.7), sig, sig_prev, live.copy()
+
+
+def test_judge_rule_compiled_takes_the_same_decisions():
+    rng = np.random.default_rng(9)
+    compiled = kernel.rule(loci_module._judge)
+    seen = set()
+    for _ in range(3000):
+        args = _judge_args(rng)
+        a, b = loci_module._judge(*args), compiled(*args)
+        np.testing.assert_array_equal(a, b)
+        seen.add((bool(a.all()), bool(a.any())))
+    assert seen == {(True, True), (False, True), (False, False)}     # not vacuous
+
+
+def test_judge_rule_by_hand():
+    """The rules themselves (model.md §7): a collision rejects both modes; two
+    real roots may become a conjugate pair; a jump past half the gap, or a
+    shape that no longer correlates, is rejected."""
+    from foldwing_core.loci import _judge, root_gaps
+    for judge in (_judge, kernel.rule(_judge)):
+        z_cur = np.array([10j, 30j, 50j])
+        pred = z_cur + 0.1
+        sig = np.eye(3, 24, dtype=complex)
+        args = lambda z, s=sig, strict=True: judge(z, np.ones(3, bool), pred, z_cur,  # noqa: E731
+                                                  np.ones(3, bool), root_gaps(pred), strict,
+                                                  s, sig, np.ones(3, bool))
+        assert args(pred + 1e-3).all()
+        assert args(np.array([10j, 10j, 50j])).tolist() == [False, False, True]
+        assert args(np.array([10j, 30j, 65j])).tolist() == [True, True, False]   # gap 20: > 10
+        assert args(np.array([10j, 30j, 65j]), strict=False).all()               # < the gap
+        swapped = sig[[1, 0, 2]]
+        assert args(pred + 1e-1, swapped).tolist() == [False, False, True]
+        # two real roots meet and leave the axis as a pair: both accepted
+        real = np.array([4.0 + 0j, 4.2 + 0j, 50j])
+        ok = judge(np.array([4.1 + 0.05j, 4.1 - 0.05j, 50j]), np.ones(3, bool), real, real,
+                   np.ones(3, bool), root_gaps(real), False, sig, sig, np.ones(3, bool))
+        assert ok.all()
+        # the same pair from two complex modes that were not a pair: a collision
+        ok = judge(np.array([4.1 + 0.05j, 4.1 - 0.05j, 50j]), np.ones(3, bool), pred, z_cur,
+                   np.ones(3, bool), root_gaps(pred), False, sig, sig, np.ones(3, bool))
+        assert ok.tolist() == [False, False, True]
+
+
+def test_near_root_signature_rule_is_the_null_vector_on_both_paths():
+    """One inverse iteration from D within a Newton step of singular gives the
+    SVD's null vector to ~σ_min/σ_2; an exactly singular D falls back to the
+    SVD; a non-finite D has no shape (zeros)."""
+    rng = np.random.default_rng(4)
+    n = 40
+    U_, _ = np.linalg.qr(rng.normal(size=(n, 12, 12)) + 1j * rng.normal(size=(n, 12, 12)))
+    V_, _ = np.linalg.qr(rng.normal(size=(n, 12, 12)) + 1j * rng.normal(size=(n, 12, 12)))
+    s = np.sort(10 ** rng.uniform(-1, 2, (n, 12)), axis=1)[:, ::-1]
+    s[:, -1] = 1e-9 * s[:, 0]
+    s[0, -1] = 0.0                                         # exactly singular
+    D = np.einsum("nij,nj,nkj->nik", U_, s, V_.conj())
+    D[1, 3, 3] = np.inf
+    S = rng.normal(size=(n, 24, 12)) + 1j * rng.normal(size=(n, 24, 12))
+    null = V_[:, :, -1]                                    # D · null = σ_min u
+    ref = np.einsum("nij,nj->ni", S, null)
+    ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+    for fn in (modes._near_root, kernel.rule(modes._near_root)):
+        q = fn(D, S, modes._PROBE)
+        assert (q[1] == 0).all()
+        mac = np.abs(np.einsum("ni,ni->n", q.conj(), ref)) ** 2
+        assert mac[0] > 1 - 1e-12 and (np.delete(mac, 1) > 1 - 1e-10).all()
