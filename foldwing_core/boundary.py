@@ -20,7 +20,7 @@ from .aero import check_model, theodorsen
 from .params import Wing
 
 __all__ = ["functionals", "boundary_matrix", "characteristic", "characteristic_tm",
-           "characteristic_and_basis", "CONFLUENCE_GAP"]
+           "characteristic_and_basis", "static_characteristic", "CONFLUENCE_GAP"]
 
 # state components
 H, H1, H2, H3, P, P1 = range(6)
@@ -184,6 +184,29 @@ def characteristic_tm(wing: Wing, aero: str, eta, U) -> np.ndarray:
     S[:, INL:OUT0, 0:6] = spatial.transfer(K, wing.l1 / L)
     S[:, OUT0:OUTL, 6:12] = eye
     S[:, OUTL:, 6:12] = spatial.transfer(K, wing.l2 / L)
+    sign, logabs = np.linalg.slogdet(_apply(wing, eta, S))
+    with np.errstate(divide="ignore"):          # an exact root: log F = -inf
+        return logabs + np.log(sign)
+
+
+def static_characteristic(wing: Wing, U) -> np.ndarray:
+    """log F(0; U) at each speed of ``U`` (m/s, array): the transfer-matrix form
+    (Eq. M31) at η = 0 with :func:`~foldwing_core.spatial.static_transfer`,
+    expm in closed form.  At η = 0 every model has the steady loads (D(0) = 1),
+    so this is the one F of static divergence for all of them.  Elementwise
+    in U: one speed alone gets the same F as within an array, to the last bit
+    (a scan and its refinement must agree on signs)."""
+    U = np.atleast_1d(np.asarray(U, dtype=float))
+    eta = np.zeros(U.shape, complex)
+    g1, _, g3, _ = spatial.gammas_direct(wing, "steady", eta, U)   # γ2 = γ4 = 0 at η = 0
+    L = wing.span
+    S = np.zeros((U.size, 24, 12), dtype=complex)
+    eye = np.eye(6)
+    S[:, IN0:INL, 0:6] = eye
+    T = spatial.static_transfer(g1, g3, [wing.l1 / L, wing.l2 / L])
+    S[:, INL:OUT0, 0:6] = T[:, 0]
+    S[:, OUT0:OUTL, 6:12] = eye
+    S[:, OUTL:, 6:12] = T[:, 1]
     sign, logabs = np.linalg.slogdet(_apply(wing, eta, S))
     with np.errstate(divide="ignore"):          # an exact root: log F = -inf
         return logabs + np.log(sign)

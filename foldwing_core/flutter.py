@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .aero import STEADY, check_model
-from .boundary import characteristic, characteristic_tm
+from .aero import check_model
+from .boundary import characteristic, static_characteristic
 from .brent import brentq
 from .budget import budgeted
 from .loci import Loci, static_root, upper_root, loci
@@ -208,7 +208,7 @@ def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
     n_scan = integer("n_scan", n_scan, 1, MAX_POINTS)
     us = np.linspace(0.0, u_max, n_scan + 1)
     # at η = 0 every model has the steady loads (D(0) = 1): one F for all of them
-    f = characteristic_tm(wing, STEADY, 0.0, us)            # every speed in one call
+    f = static_characteristic(wing, us)                     # every speed in one call
     s = np.cos(f.imag)
     idx = np.nonzero(np.sign(s[:-1]) * np.sign(s[1:]) < 0)[0]
     if len(idx) == 0:
@@ -216,7 +216,7 @@ def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
     i = idx[0]
 
     def g(u):
-        v = characteristic_tm(wing, STEADY, 0.0, u)[0]
+        v = static_characteristic(wing, u)[0]
         return math.cos(v.imag) * math.exp(max(min(v.real - f[i].real, 600), -600))
     return brentq(g, us[i], us[i + 1], xtol=1e-12 * us[i + 1], rtol=1e-14)
 

@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .aero import STEADY, AeroModel, check_model
+from .aero import AeroModel, check_model
 from . import kernel
-from .boundary import characteristic_tm
+from .boundary import static_characteristic
 from .brent import brentq
 from .budget import SolverTimeout, budgeted
 from .modes import signature_near_root, end_states
@@ -189,12 +189,12 @@ def upper_root(z, squared):
 def static_root(wing, Ua, Ub):
     """U in (Ua, Ub] with F(0; U) = 0 (a real root through η = 0), or None.
     F(0; U) is the same for every model, the steady one's (model.md §7)."""
-    f = characteristic_tm(wing, STEADY, 0.0, np.array([Ua, Ub]))
+    f = static_characteristic(wing, np.array([Ua, Ub]))
     if np.cos(f[0].imag) * np.cos(f[1].imag) >= 0:
         return None
 
     def g(u):
-        v = characteristic_tm(wing, STEADY, 0.0, u)[0]
+        v = static_characteristic(wing, u)[0]
         return math.cos(v.imag) * math.exp(max(min(v.real - f[0].real, 600.0), -600.0))
     return brentq(g, Ua, Ub, xtol=1e-12 * Ub, rtol=1e-14)
 

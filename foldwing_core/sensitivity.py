@@ -55,8 +55,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .aero import STEADY, check_model
-from .boundary import characteristic, characteristic_tm
+from .aero import check_model
+from .boundary import characteristic, static_characteristic
 from .budget import budgeted
 from .flutter import FlutterResult, flutter
 from .params import Wing
@@ -234,7 +234,7 @@ def _divergence(wing, params, U_D):
 
     def F(w, us):
         # at η = 0 every model has the steady loads (flutter.divergence_speed)
-        f = characteristic_tm(w, STEADY, 0.0, np.asarray(us, float))
+        f = static_characteristic(w, np.asarray(us, float))
         return f
     Us, wts = _speed_stencil(U_D)
     fu = F(wing, Us)

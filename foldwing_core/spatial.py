@@ -13,6 +13,7 @@ with γ1 = L⁴(S_y η² + L_A)/EI, γ2 = L⁴(m η² + L_B)/EI,
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from .aero import check_model, load_coefficients, load_polynomials, theodorsen
 from .params import Wing
 
 __all__ = ["gammas", "gammas_direct", "spatial_roots", "end_state_matrix", "end_states_t",
-           "state_matrix", "transfer"]
+           "state_matrix", "transfer", "static_transfer"]
 
 
 def gammas(wing: Wing, aero: str, eta, U: float):
@@ -243,3 +244,62 @@ def transfer(K, y: float):
     """Transfer matrix expm(K* y*) (N, 6, 6): state at y* from state at 0."""
     from scipy.linalg import expm        # only the fallback needs it: not at import
     return expm(K * y)
+
+
+#: the series of c_4 and c_5, rows j = 0..8: 1/(2j+4)!, 1/(2j+5)!
+_STUMPFF45 = np.array([[1.0 / math.factorial(2 * j + k) for k in (4, 5)] for j in range(9)])
+_INV_FACT = np.array([1.0 / math.factorial(k) for k in range(4)])
+#: the bending chain of expm: y^(j-i)/(j-i)! = y^_CHAIN_POW[i, j] · _CHAIN[i, j]
+_CHAIN_POW = np.subtract.outer(np.arange(4), np.arange(4)).T.clip(0)
+_CHAIN = np.triu(1.0 / np.vectorize(math.factorial)(_CHAIN_POW))
+
+
+def _stumpff(x):
+    """c_k(x) = Σ_j x^j/(2j+k)!, k = 0..5 (c_0 = cosh √x, c_1 = sinh √x/√x) as a
+    (N, 6) array for a complex array ``x``: c_4, c_5 by their series where
+    |x| ≤ 1 (9 terms: the next is < 1/22! ~ 1e-21) and upwards by
+    c_k = 1/k! + x c_{k+2}, which adds without cancellation; elsewhere from
+    cosh and sinh downwards by c_{k+2} = (c_k - 1/k!)/x, which loses at most
+    a factor ~12/|x| ≤ 12 (c_4 = (c_2 - 1/2)/x, c_2 - 1/2 ≈ x/24)."""
+    x = np.atleast_1d(np.asarray(x, dtype=complex))
+    small = np.abs(x) <= 1.0
+    xs = np.where(small, x, 0.0)[:, None]
+    c = np.empty((x.size, 6), dtype=complex)
+    c45 = _STUMPFF45[-1] + 0j * xs
+    for coef in _STUMPFF45[-2::-1]:      # Horner, elementwise: the same bits for any N
+        c45 = c45 * xs + coef
+    c[:, 4:] = c45
+    c[:, 2:4] = _INV_FACT[2:] + xs * c45
+    c[:, 0:2] = 1.0 + xs * c[:, 2:4]
+    if not small.all():
+        xl = x[~small]
+        r = np.sqrt(xl)
+        big = np.empty((xl.size, 6), dtype=complex)
+        big[:, 0], big[:, 1] = np.cosh(r), np.sinh(r) / r
+        for k in range(4):
+            big[:, k + 2] = (big[:, k] - _INV_FACT[k]) / xl
+        c[~small] = big
+    return c
+
+
+def static_transfer(g1, g3, y):
+    """expm(K* y*) (N, M, 6, 6) at η = 0 for every y* in ``y`` (M,), in closed
+    form for the steady loads there (γ2 = γ4 = 0): φ'' = γ3 φ and h'''' = -γ1 φ,
+    so the torsion block is [[c0, y c1], [γ3 y c1, c0]] and the bending states
+    are the chain of integrals of φ, ∫₀^y s^n c_n(γ3 s²) ds = y^(n+1) c_(n+1)(γ3 y²),
+    with c_k the Stumpff functions of x = γ3 y² (model.md §4.5).  Exact and
+    cheap: the divergence scan evaluates it at ~120 speeds per flutter call."""
+    g1 = np.atleast_1d(np.asarray(g1, dtype=complex))[:, None]
+    g3 = np.broadcast_to(np.asarray(g3, dtype=complex).reshape(-1, 1), g1.shape)
+    y = np.asarray(y, dtype=float)
+    shape = np.broadcast_shapes(g1.shape, y.shape)
+    yc = y[:, None] ** np.arange(6) * _stumpff((g3 * y * y).ravel()).reshape(shape + (6,))
+    T = np.zeros(shape + (6, 6), dtype=complex)
+    T[..., :4, :4] = y[:, None, None] ** _CHAIN_POW * _CHAIN
+    T[..., 4, 4] = T[..., 5, 5] = yc[..., 0]
+    T[..., 4, 5] = yc[..., 1]
+    T[..., 5, 4] = g3 * yc[..., 1]
+    # h^(i), i = 0..3, from φ(0) and φ'(0): -γ1 y^(4-i) c_(4-i), -γ1 y^(5-i) c_(5-i)
+    T[..., :4, 4] = -g1[..., None] * yc[..., 4:0:-1]
+    T[..., :4, 5] = -g1[..., None] * yc[..., 5:1:-1]
+    return T

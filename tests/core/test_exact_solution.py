@@ -182,3 +182,45 @@ def test_f_is_right_next_to_a_genuine_confluence(aero, eta0):
     rng = np.random.default_rng(3)
     ring = eta * (1 + 10 ** rng.uniform(-17, -13, 200) * np.exp(2j * np.pi * rng.uniform(size=200)))
     assert _same_log(characteristic(wing, aero, ring, U), characteristic_tm(wing, aero, ring, U), 1e-6)
+
+
+def test_static_transfer_is_expm_of_the_state_matrix():
+    """spatial.static_transfer (closed form at η = 0) against scipy's expm of
+    K* (γ2 = γ4 = 0) over |γ3 y²| from 1e-8 to ~1e3 on both sides of the
+    series/closed-form switch at 1, oscillatory and growing torsion: to
+    1e-15·max(1, ‖K* y‖₁) of the largest entry, the round-off of expm's
+    scaling and squaring, which squares more often the larger the norm
+    (seen: ≤ 5.6e-16·‖K* y‖₁)."""
+    from scipy.linalg import expm
+    from foldwing_core.spatial import state_matrix, static_transfer
+    rng = np.random.default_rng(3)
+    g1 = rng.normal(size=200) * 10 ** rng.uniform(-3, 3, 200) + 0j
+    g3 = rng.choice([-1.0, 1.0], 200) * 10 ** rng.uniform(-8, 3, 200) * np.exp(
+        1j * rng.uniform(-0.2, 0.2, 200))
+    g3[:8] = [1.0, -1.0, 1.0 + 1e-12, -1.0 - 1e-12, 0.999999, -1.000001, 0.0, 1e-300]
+    ys = [0.25, 0.75, 1.0]
+    T = static_transfer(g1, g3, ys)
+    for m, y in enumerate(ys):
+        K = state_matrix(g1, 0 * g1, g3, 0 * g1) * y
+        E = expm(K)
+        err = np.abs(T[:, m] - E).max(axis=(1, 2)) / np.abs(E).max(axis=(1, 2))
+        assert (err < 1e-15 * np.maximum(1.0, np.abs(K).sum(axis=1).max(axis=1))).all()
+
+
+def test_static_characteristic_is_the_transfer_matrix_at_eta_zero():
+    """log F(0; U) from the closed form against characteristic_tm at η = 0 (the
+    form it replaces in the divergence search) on the presets and random
+    wings, to 1e-12 (the transfer matrix's own digits); the same sign of
+    cos Im log F (what the divergence scan reads) at every speed; one speed
+    alone bit-identical to the same speed within an array."""
+    from foldwing_core.boundary import static_characteristic
+    from helpers import random_wings
+    us = np.linspace(0.0, 400.0, 81)
+    for wing in [presets.goland(), presets.duke(0.0), presets.duke(1.2),
+                 presets.duke(math.pi / 2), *random_wings(3, 4)]:
+        a = static_characteristic(wing, us)
+        b = characteristic_tm(wing, "steady", 0.0, us)
+        assert np.abs(np.expm1(a - b)).max() < 1e-12
+        assert np.array_equal(np.sign(np.cos(a.imag)), np.sign(np.cos(b.imag)))
+        assert np.array_equal(np.array([static_characteristic(wing, u)[0] for u in us[::8]]),
+                              a[::8])
