@@ -121,6 +121,26 @@ def _gaps(z):
     return out
 
 
+def _extrapolate(U, u0, z0, u1, z1, u2, z2, quadratic):
+    """Tracker._predict at U from the accepted points (u0, z0), (u1, z1) and,
+    if ``quadratic``, (u2, z2): per mode the parabola, or the secant where
+    the mode was real at some but not all three points (a kink)."""
+    n = z0.size
+    out = np.empty(n, np.complex128)
+    for k in range(n):
+        out[k] = z0[k] + (z0[k] - z1[k]) / (u0 - u1) * (U - u0)
+        if not quadratic:
+            continue
+        r0 = abs(z0[k].imag) <= 1e-9 * abs(z0[k])
+        r1 = abs(z1[k].imag) <= 1e-9 * abs(z1[k])
+        r2 = abs(z2[k].imag) <= 1e-9 * abs(z2[k])
+        if r0 == r1 and r1 == r2:
+            out[k] = (z0[k] * (U - u1) * (U - u2) / ((u0 - u1) * (u0 - u2))
+                      + z1[k] * (U - u0) * (U - u2) / ((u1 - u0) * (u1 - u2))
+                      + z2[k] * (U - u0) * (U - u1) / ((u2 - u0) * (u2 - u1)))
+    return out
+
+
 def _judge(z, conv, pred, z_cur, live, gaps, strict, sig, sig_prev, solved):
     """Which modes of a trial step are accepted (Tracker._try): converged,
     moved no farther than allowed from the prediction ``pred`` (``z_cur`` the
@@ -255,18 +275,10 @@ class Tracker:
         extrapolates wildly (the step control catches what is left)."""
         if self.U_prev is None:
             return self.z.copy()
-        lin = self.z + (self.z - self.z_prev) / (self.U - self.U_prev) * (U - self.U)
-        if self.U_prev2 is None or not self.converged.all():
-            return lin
-        u0, u1, u2 = self.U, self.U_prev, self.U_prev2
-        e0, e1, e2 = self.z, self.z_prev, self.z_prev2
-        quad = (e0 * (U - u1) * (U - u2) / ((u0 - u1) * (u0 - u2))
-                + e1 * (U - u0) * (U - u2) / ((u1 - u0) * (u1 - u2))
-                + e2 * (U - u0) * (U - u1) / ((u2 - u0) * (u2 - u1)))
-        real = [np.abs(e.imag) <= 1e-9 * np.abs(e) for e in (e0, e1, e2)]
-        kink = (real[0] != real[1]) | (real[1] != real[2])
-        return np.where(kink, lin, quad)
-
+        quadratic = self.U_prev2 is not None and bool(self.converged.all())
+        z2 = self.z_prev2 if quadratic else self.z_prev
+        return kernel.rule(_extrapolate)(U, self.U, self.z, self.U_prev, self.z_prev,
+                                         self.U_prev2 if quadratic else 0.0, z2, quadratic)
 
     def _try(self, U, pred, starts=None, strict=True, base=None):
         """Newton for every mode from ``starts`` — or, given a previous trial
@@ -278,7 +290,8 @@ class Tracker:
         prediction; more let a creeping step control recover (measured: with
         10, the steady locus at ψ = 55° ran past 20 s)."""
         starts = pred if starts is None else starts
-        live = np.array([k not in self.exits for k in range(len(pred))])
+        live = np.ones(len(pred), bool)
+        live[list(self.exits)] = False
         if base is None:
             solved = live
             z, conv, sig = pred.copy(), ~live, self.sig.copy()

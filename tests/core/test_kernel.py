@@ -257,3 +257,23 @@ def test_near_root_signature_rule_is_the_null_vector_on_both_paths():
         assert (q[1] == 0).all()
         mac = np.abs(np.einsum("ni,ni->n", q.conj(), ref)) ** 2
         assert mac[0] > 1 - 1e-12 and (np.delete(mac, 1) > 1 - 1e-10).all()
+
+
+def test_extrapolate_rule_is_exact_on_parabolas_and_linear_at_a_kink():
+    """Tracker._predict's rule: a parabola through three points is reproduced
+    (to round-off); a mode real at some but not all of them gets the secant;
+    both paths agree to the bit."""
+    ex = loci_module._extrapolate
+    rng = np.random.default_rng(2)
+    for fn in (ex, kernel.rule(ex)):
+        a, b, c = (rng.normal(size=5) + 1j * rng.normal(size=5) for _ in range(3))
+        p = lambda u: a + b * u + c * u * u                     # noqa: E731
+        us = (2.0, 1.5, 1.0)
+        got = fn(2.4, us[0], p(us[0]), us[1], p(us[1]), us[2], p(us[2]), True)
+        assert np.abs(got - p(2.4)).max() < 1e-13 * np.abs(p(2.4)).max()
+        z0, z1, z2 = np.array([3.0 + 0j]), np.array([2.0 + 0j]), np.array([1.0 + 1j])
+        assert fn(3.0, 2.0, z0, 1.5, z1, 1.0, z2, True)[0] == 3.0 + (3.0 - 2.0) / 0.5 * 1.0
+        assert fn(3.0, 2.0, z0, 1.5, z1, 0.0, z1, False)[0] == 5.0
+    args = (2.7, 2.0, rng.normal(size=7) + 1j * rng.normal(size=7), 1.4,
+            rng.normal(size=7) + 0j, 1.1, rng.normal(size=7) + 1j * rng.normal(size=7), True)
+    np.testing.assert_array_equal(ex(*args), kernel.rule(ex)(*args))
