@@ -262,7 +262,7 @@ def test_near_root_signature_rule_is_the_null_vector_on_both_paths():
 def test_extrapolate_rule_is_exact_on_parabolas_and_linear_at_a_kink():
     """Tracker._predict's rule: a parabola through three points is reproduced
     (to round-off); a mode real at some but not all of them gets the secant;
-    both paths agree to the bit."""
+    both paths agree to round-off (the compiled one may fuse a multiply-add)."""
     ex = loci_module._extrapolate
     rng = np.random.default_rng(2)
     for fn in (ex, kernel.rule(ex)):
@@ -276,4 +276,4 @@ def test_extrapolate_rule_is_exact_on_parabolas_and_linear_at_a_kink():
         assert fn(3.0, 2.0, z0, 1.5, z1, 0.0, z1, False)[0] == 5.0
     args = (2.7, 2.0, rng.normal(size=7) + 1j * rng.normal(size=7), 1.4,
             rng.normal(size=7) + 0j, 1.1, rng.normal(size=7) + 1j * rng.normal(size=7), True)
-    np.testing.assert_array_equal(ex(*args), kernel.rule(ex)(*args))
+    np.testing.assert_allclose(ex(*args), kernel.rule(ex)(*args), rtol=1e-15)
