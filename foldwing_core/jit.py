@@ -71,6 +71,8 @@ def point(g1, g2, g3, g4, eta, l1, l2, rows, cols, vals, gap_min, lh, lam, A, B,
         else:
             a, b = ab, -g1
             big = a if abs(ab) >= abs(g1) else b
+        if big == 0:                 # a zero eigenvector: no basis (numpy: nan, fallback)
+            return complex(np.nan, np.nan)
         A[k] = a / big
         B[k] = b / big
     S[:, :] = 0
@@ -278,8 +280,11 @@ def newton(G, theo_on, key, eta0, tol, maxiter, atol, squared, floor,
             ref = f[j].real
             F0 = np.exp(f[j] - ref)
             dF = (np.exp(f[m + j] - ref) - np.exp(f[2 * m + j] - ref)) / (2 * h[j])
-            step = -F0 / dF
-            bad = not (_finite(step) and _finite(dF))
+            # F' = 0 (F flat to round-off, or both points underflowed) is a bad
+            # step, as numpy's inf/nan is; numba raises on a complex 0 division
+            bad = dF == 0 or not _finite(dF)
+            step = 0j if bad else -F0 / dF
+            bad = bad or not _finite(step)
             if bad:
                 step = 0j
             sp = step_prev[k]

@@ -277,3 +277,24 @@ def test_extrapolate_rule_is_exact_on_parabolas_and_linear_at_a_kink():
     args = (2.7, 2.0, rng.normal(size=7) + 1j * rng.normal(size=7), 1.4,
             rng.normal(size=7) + 0j, 1.1, rng.normal(size=7) + 1j * rng.normal(size=7), True)
     np.testing.assert_allclose(ex(*args), kernel.rule(ex)(*args), rtol=1e-15)
+
+
+def test_compiled_newton_survives_a_flat_characteristic():
+    """F(η ± h) equal to the last bit (dF = 0): numpy's -F0/0 is inf, a bad
+    step; numba raises ZeroDivisionError on a complex division by zero.  This
+    start (found by a coarse-grid quasi-steady flutter search past divergence,
+    where a ZeroDivisionError reached the user) must give numpy's answer."""
+    from foldwing_core import solve
+    from helpers import random_wings
+    wing = random_wings(7, 2)[1].replace(psi=math.radians(45))
+    U = float.fromhex("0x1.2de62ddd7e7b5p+6")
+    eta0 = np.array([complex(-float.fromhex("0x1.96117fa062d00p-6"),
+                             float.fromhex("0x1.8ec17e63ecd7cp-48"))])
+    atol = float.fromhex("0x1.a7555558aaaafp-32")
+    ours = solve.newton(wing, "quasi_steady", U, eta0, atol=atol)
+    kernel_was = kernel._numpy_only
+    with kernel.numpy_path():
+        ref = solve.newton(wing, "quasi_steady", U, eta0, atol=atol)
+    assert kernel._numpy_only == kernel_was
+    assert np.array_equal(ours[1], ref[1]) and np.array_equal(ours[2], ref[2])
+    assert np.isfinite(ours[0]).all()
