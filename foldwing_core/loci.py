@@ -44,6 +44,9 @@ NEWTON_ITER = 25
 RESEEDS_MAX = 12
 RESEEDS_TOTAL = 48
 
+#: the default continuation step at most this fraction of the last speed
+H_MAX_FRACTION = 0.02
+
 
 @dataclass(frozen=True)
 class Loci:
@@ -411,26 +414,30 @@ class Tracker:
         :attr:`converged` as Newton left them.
         """
         h_min = h_max / 2 ** 12
-        h = getattr(self, "_h", h_max)
+        h = min(getattr(self, "_h", h_max), h_max)      # the step control's length
         reseeds = 0
         while self.U < U_target:
-            h = min(h, h_max, U_target - self.U)
             # a mode already lost (flagged in converged) does not hold the
             # others back: smaller steps did not find it, and would only
             # creep (steps of h_min for the rest of the range)
             held = self.converged.copy()
             while True:
-                U = self.U + h
+                # the step that reaches U_target lands on it exactly: a
+                # remainder of round-off (U + h a few ulps short) would be a
+                # step of ~1e-14 m/s, from which doubling takes ~50 steps back
+                rest = U_target - self.U
+                step = rest if h >= rest * (1 - 1e-9) else h
+                U = U_target if step == rest else self.U + step
                 pred = self._predict(U)
                 exited = self._exit(U, pred)
                 trial = self._try(U, pred)
                 if not trial[2][held].all():
                     trial = self._split(U, pred, trial) or trial
-                if trial[2][held].all() or h <= h_min:
+                if trial[2][held].all() or step <= h_min:
                     break
                 for k in exited:             # retry the shorter step with them live
                     del self.exits[k]
-                h *= 0.5
+                h = 0.5 * step
                 self.halvings += 1
             if not trial[2][held].all():
                 if reseeds < RESEEDS_MAX and self.reseeds < RESEEDS_TOTAL:
@@ -442,7 +449,10 @@ class Tracker:
             self.U_prev, self.z_prev = self.U, self.z
             self.U, self.z, self.sig, self.converged = U, z, sig, conv & ok
             self.steps += 1
-            h = min(2.0 * h, h_max) if ok[held].all() else h_max / 16
+            if not ok[held].all():
+                h = h_max / 16
+            elif step >= h:                  # a full step grows the next; one cut short to land does not
+                h = min(2.0 * h, h_max)
         self._h = h
         return self.eta
 
@@ -505,7 +515,7 @@ def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = 
         raise ValueError(f"stop = {short(stop)} is not callable; give a function or None")
     if h_max is None:
         spacing = np.diff(np.concatenate([[0.0], speeds])).max()
-        h_max = max(min(spacing, 0.02 * max(speeds[-1], 1.0)), 1e-3)
+        h_max = max(min(spacing, H_MAX_FRACTION * max(speeds[-1], 1.0)), 1e-3)
     tr = Tracker.from_still_air(wing, aero, n_modes)
     out = np.empty((len(speeds), n_modes), complex)
     conv = np.empty((len(speeds), n_modes), bool)

@@ -186,3 +186,16 @@ def test_a_tangle_of_roots_past_the_critical_speed_finishes_converged(case):
     r = flutter(w, aero, u_max=u_max, time_budget=30.0)
     assert ref.converged and r.converged, r.flag
     assert r.kind == ref.kind and r.speed == pytest.approx(ref.speed, rel=1e-7)
+
+
+def test_a_step_that_reaches_a_grid_speed_lands_on_it():
+    """Speeds that are not sums of binary fractions (0, 3.2, 6.4, … m/s): U + h
+    fell a few ulps short of the grid speed, the tracker took a step of
+    ~1e-14 m/s to reach it and then doubled back up from there: 197 steps
+    for 50 intervals on Goland (299 on the duke wing).  Now one step per
+    interval, and the same roots as on a 8x finer grid."""
+    for wing, u_max in ((presets.goland(), 160.0), (presets.duke(0.0, k=math.inf), 60.0)):
+        lc = loci(wing, "unsteady", np.linspace(0.0, u_max, 51), 4)
+        assert lc.converged.all() and lc.steps <= 50 + 2 * lc.halvings, (lc.steps, lc.halvings)
+        fine = loci(wing, "unsteady", np.linspace(0.0, u_max, 401), 4)
+        assert np.allclose(fine.eta[::8], lc.eta, rtol=1e-9, atol=0)
