@@ -22,8 +22,9 @@ single cantilever basis spans its modes.  The benchmark says so and shows
 what the locked-hinge basis would predict for it.
 
 The benchmark prints, per wing: the converged exact flutter speed (Brent on
-Re η(U) of the exact determinant, Newton to 1e-14); our `flutter()` and p-k
-on a ladder of modes and tolerances, each with its error and time; the
+Re η(U) of the exact determinant, Newton to 1e-14); our `flutter()` (4 modes)
+and p-k on a ladder of modes and tolerances, both on the same speed grid
+(p-k's sweep step is our ``du``), each with its error and time; the
 cheapest p-k that reaches 1e-6 and the ratio of times; then, away from
 flutter, p-k's damped roots against our exact loci.
 """
@@ -260,12 +261,14 @@ def compare(name: str, wing, u_max: float, du_pk: float, repeat: int, ladder=LAD
     cheapest p-k at ≤ 1e-6, or None; ``U_ref`` m/s."""
     beam = Beam.from_wing(wing)
     U_ref, eta_ref = exact_flutter(wing, u_max)
-    (t_ours, c_ours), res = best_time(lambda: flutter(wing, "unsteady", u_max=u_max, n_modes=4),
-                                      repeat)
+    # ours on the p-k sweep's grid: both methods sample stability every du_pk
+    # and refine the crossing (ours exactly, p-k by Brent on its Re p)
+    (t_ours, c_ours), res = best_time(lambda: flutter(wing, "unsteady", u_max=u_max, n_modes=4,
+                                                      du=du_pk), repeat)
     err_ours = abs(res.speed / U_ref - 1)
     print(f"\n{name}: exact flutter speed {U_ref:.10f} m/s at {eta_ref.imag / (2 * math.pi):.6f} Hz")
     print(f"   {'method':34} {'U_F [m/s]':>16} {'rel. error':>10} {'wall [ms]':>10} {'CPU [ms]':>9}")
-    print(f"   {'ours: flutter(u_max=%g, 4 modes)' % u_max:34} {res.speed:16.10f} "
+    print(f"   {'ours: flutter(u_max=%g, du=%g)' % (u_max, du_pk):34} {res.speed:16.10f} "
           f"{err_ours:10.1e} {t_ours * 1e3:10.1f} {c_ours * 1e3:9.1f}")
     hit = None
     for nb, nt, tol in ladder:

@@ -119,11 +119,17 @@ def kernel_args(wing: Wing, aero: str, U: float):
             (sparse_functionals(wing), wing.l1 / L, wing.l2 / L, CONFLUENCE_GAP))
 
 
-def _compiled(wing: Wing, aero: str, eta, U: float):
-    """(log F with nan where the basis is confluent, D, S) from the compiled
-    kernel (foldwing_core/kernel.py): the numpy path's arithmetic, per point."""
+def _compiled(wing: Wing, aero: str, eta, U: float, fallback: bool = False):
+    """(log F, D, S) from the compiled kernel (foldwing_core/kernel.py): the
+    numpy path's arithmetic, per point; log F is nan where the basis is
+    confluent, or with ``fallback`` the compiled transfer matrix's there."""
     G, theo, rest = kernel_args(wing, aero, U)
-    return kernel.evaluate(G, np.zeros_like(eta) if theo is None else theo(eta), eta, *rest)
+    d = np.zeros_like(eta) if theo is None else theo(eta)
+    f, D, S = kernel.evaluate(G, d, eta, *rest)
+    bad = np.isnan(f)
+    if fallback and bad.any():
+        f[bad] = kernel.transfer(G, d[bad], eta[bad], *rest)
+    return f, D, S
 
 
 def _spatial(wing: Wing, aero: str, eta, U: float):
@@ -247,7 +253,7 @@ def characteristic(wing: Wing, aero: str, eta, U: float) -> np.ndarray:
     """
     eta = np.atleast_1d(np.asarray(eta, dtype=complex))
     if kernel.available():
-        return _with_fallback(wing, aero, eta, U, _compiled(wing, aero, eta, U)[0])
+        return _compiled(wing, aero, eta, U, fallback=True)[0]
     return _with_fallback(wing, aero, eta, U, _log_f(*_spatial(wing, aero, eta, U)))
 
 
@@ -257,8 +263,7 @@ def characteristic_and_basis(wing: Wing, aero: str, eta, U: float):
     exponential basis at the same points, from one evaluation (Newton needs
     all three: F for the step, D and S for the mode signature)."""
     if kernel.available():
-        f, D, S = _compiled(wing, aero, eta, U)
-        return _with_fallback(wing, aero, eta, U, f), D, S
+        return _compiled(wing, aero, eta, U, fallback=True)
     D, parts = _spatial(wing, aero, eta, U)
     return _with_fallback(wing, aero, eta, U, _log_f(D, parts)), D, parts["S"]
 

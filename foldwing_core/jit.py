@@ -54,6 +54,57 @@ def cubic(a2, a1, a0, x):
 
 
 @njit
+def functionals(S, e2, rows, cols, vals, D):
+    """D = R(η) S (boundary._apply) from the sparse stacked functionals; ``e2`` = η²."""
+    D[:, :] = 0
+    for n in range(rows.size):
+        i = rows[n]
+        j = cols[n]
+        v = vals[n]
+        if i >= 12:                  # the η² parts of BC9, BC10
+            v = v * e2
+            i = i - 4
+        for col in range(12):
+            D[i, col] += v * S[j, col]
+
+
+@njit
+def lu_log_det(D):
+    """(log|det D|, its phase, True) by LU with partial pivoting (as LAPACK's
+    getrf); ok False if a pivot column is 0 (det D = 0)."""
+    M = D.copy()
+    n = M.shape[0]
+    logabs = 0.0
+    ph = 1.0 + 0j
+    for k in range(n):
+        p = k                        # the pivot by |Re| + |Im|, as LAPACK's izamax
+        amax = abs(M[k, k].real) + abs(M[k, k].imag)
+        for i in range(k + 1, n):
+            a = abs(M[i, k].real) + abs(M[i, k].imag)
+            if a > amax:
+                amax = a
+                p = i
+        if amax == 0:
+            return 0.0, ph, False
+        if p != k:
+            for col in range(n):
+                t = M[k, col]
+                M[k, col] = M[p, col]
+                M[p, col] = t
+            ph = -ph
+        piv = M[k, k]
+        apiv = abs(piv)
+        logabs += math.log(apiv)
+        ph *= piv / apiv
+        for i in range(k + 1, n):
+            f = M[i, k] / piv
+            if f != 0:
+                for col in range(k + 1, n):
+                    M[i, col] -= f * M[k, col]
+    return logabs, ph / abs(ph), True
+
+
+@njit
 def point(g1, g2, g3, g4, eta, l1, l2, rows, cols, vals, gap_min, lh, lam, A, B, S, D):
     """One η: the spatial solution, S (24, 12), D (12, 12); returns log F or nan."""
     cubic(-g3, g2, g1 * g4 - g2 * g3, lh)
@@ -96,47 +147,10 @@ def point(g1, g2, g3, g4, eta, l1, l2, rows, cols, vals, gap_min, lh, lam, A, B,
                 S[r + i, c + 3 + k] = wp[i] * sgn
                 S[r + 6 + i, c + k] = wp[i]
                 S[r + 6 + i, c + 3 + k] = wp[i] * sgn * decay
-    D[:, :] = 0
-    e2 = eta * eta
-    for n in range(rows.size):
-        i = rows[n]
-        j = cols[n]
-        v = vals[n]
-        if i >= 12:                  # the η² parts of BC9, BC10
-            v = v * e2
-            i = i - 4
-        for col in range(12):
-            D[i, col] += v * S[j, col]
-    # log det D by LU with partial pivoting (as LAPACK's getrf)
-    M = D.copy()
-    logabs = 0.0
-    ph = 1.0 + 0j
-    for k in range(12):
-        p = k                        # the pivot by |Re| + |Im|, as LAPACK's izamax
-        amax = abs(M[k, k].real) + abs(M[k, k].imag)
-        for i in range(k + 1, 12):
-            a = abs(M[i, k].real) + abs(M[i, k].imag)
-            if a > amax:
-                amax = a
-                p = i
-        if amax == 0:                # det D = 0: not finite, as in the numpy path
-            return complex(np.nan, np.nan)
-        if p != k:
-            for col in range(12):
-                t = M[k, col]
-                M[k, col] = M[p, col]
-                M[p, col] = t
-            ph = -ph
-        piv = M[k, k]
-        apiv = abs(piv)
-        logabs += math.log(apiv)
-        ph *= piv / apiv
-        for i in range(k + 1, 12):
-            f = M[i, k] / piv
-            if f != 0:
-                for col in range(k + 1, 12):
-                    M[i, col] -= f * M[k, col]
-    ph = ph / abs(ph)
+    functionals(S, eta * eta, rows, cols, vals, D)
+    logabs, ph, ok = lu_log_det(D)
+    if not ok:                       # det D = 0: not finite, as in the numpy path
+        return complex(np.nan, np.nan)
     diff0 = lh[2] - lh[1]            # λ̂_prev - λ̂_next for k = 0, 1, 2
     diff1 = lh[0] - lh[2]
     diff2 = lh[1] - lh[0]
@@ -185,30 +199,125 @@ def batch(G, theo, eta, rows, cols, vals, l1, l2, gap_min):
     return out, Ds, Ss
 
 
-#: the Python side of the compiled Newton's callbacks, by call key: (theodorsen
-#: of η, transfer-matrix log F of η) for the wing, model and speed of that call
+#: Padé(13) coefficients and its θ13 (Higham 2005, scipy's expm): ‖A‖₁ ≤ θ13
+#: gives expm to unit round-off
+_B13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
+        129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
+        40840800.0, 960960.0, 16380.0, 182.0, 1.0)
+THETA13 = 5.371920351148152
+
+
+@njit
+def _mm(A, B):
+    """A @ B for small square matrices, as loops: BLAS's call overhead is
+    most of a 6×6 product's cost."""
+    n = A.shape[0]
+    C = np.zeros((n, n), np.complex128)
+    for i in range(n):
+        for k in range(n):
+            a = A[i, k]
+            if a != 0:
+                for j in range(n):
+                    C[i, j] += a * B[k, j]
+    return C
+
+
+@njit
+def expm(A):
+    """expm of a small complex matrix: scaling and squaring with Padé(13)
+    (the algorithm of scipy's expm at its largest degree, which it uses for
+    ‖A‖₁ > 2.1; for smaller norms Padé(13) is as accurate, at a few more
+    products)."""
+    n = A.shape[0]
+    norm = 0.0
+    for j in range(n):
+        col = 0.0
+        for i in range(n):
+            col += abs(A[i, j])
+        norm = max(norm, col)
+    s = 0
+    if norm > THETA13:
+        s = int(math.ceil(math.log2(norm / THETA13)))
+    X = A * (0.5 ** s)
+    eye = np.eye(n).astype(np.complex128)
+    b = _B13
+    X2 = _mm(X, X)
+    X4 = _mm(X2, X2)
+    X6 = _mm(X4, X2)
+    U = _mm(X, _mm(X6, b[13] * X6 + b[11] * X4 + b[9] * X2)
+            + b[7] * X6 + b[5] * X4 + b[3] * X2 + b[1] * eye)
+    V = (_mm(X6, b[12] * X6 + b[10] * X4 + b[8] * X2)
+         + b[6] * X6 + b[4] * X4 + b[2] * X2 + b[0] * eye)
+    R = np.linalg.solve(V - U, V + U)
+    for _ in range(s):
+        R = _mm(R, R)
+    return R
+
+
+@njit
+def transfer_point(g1, g2, g3, g4, eta, l1, l2, rows, cols, vals, S, D):
+    """log F at one η from the transfer matrix (boundary.characteristic_tm,
+    model.md M31): basis-free, the fallback where the exponential basis is
+    confluent.  ``S`` (24, 12) and ``D`` (12, 12) are scratch."""
+    K = np.zeros((6, 6), np.complex128)
+    K[0, 1] = K[1, 2] = K[2, 3] = K[4, 5] = 1.0
+    K[3, 0] = -g2
+    K[3, 4] = -g1
+    K[5, 0] = g4
+    K[5, 4] = g3
+    S[:, :] = 0
+    for i in range(6):
+        S[i, i] = 1.0                # the basis is the initial state
+        S[12 + i, 6 + i] = 1.0
+    E1 = expm(K * l1)
+    E2 = expm(K * l2)
+    S[6:12, 0:6] = E1
+    S[18:24, 6:12] = E2
+    functionals(S, eta * eta, rows, cols, vals, D)
+    logabs, ph, ok = lu_log_det(D)
+    if not ok:                       # an exact root: log F = -inf
+        return complex(-np.inf, 0.0)
+    return logabs + np.log(ph)
+
+
+@njit
+def transfer_fill(G, theo, eta, rows, cols, vals, l1, l2, out):
+    """log F by the transfer matrix at every η into ``out``."""
+    S = np.empty((24, 12), np.complex128)
+    D = np.empty((12, 12), np.complex128)
+    for m in range(eta.size):
+        e = eta[m]
+        d = theo[m]
+        g = np.empty(4, np.complex128)
+        for i in range(4):
+            g[i] = G[i, 0] + G[i, 1] * e + G[i, 2] * (e * e) + G[i, 3] * d + G[i, 4] * (d * e)
+        out[m] = transfer_point(g[0], g[1], g[2], g[3], e, l1, l2, rows, cols, vals, S, D)
+
+
+_TRANSFER = ("complex128[::1](float64[:, ::1], complex128[::1], complex128[::1], int64[::1],"
+             " int64[::1], float64[::1], float64, float64)")
+
+
+@numba.njit(_TRANSFER, cache=True, nogil=True, error_model="numpy")
+def transfer(G, theo, eta, rows, cols, vals, l1, l2):
+    out = np.empty(eta.size, np.complex128)
+    transfer_fill(G, theo, eta, rows, cols, vals, l1, l2, out)
+    return out
+
+
+#: the Python side of the compiled Newton's callback, by call key: the
+#: Theodorsen function of η for the wing, model and speed of that call
 CALLBACKS = {}
 
 
 def _theodorsen(key, eta):
-    return np.ascontiguousarray(CALLBACKS[key][0](eta), dtype=np.complex128)
-
-
-def _fallback(key, eta):
-    return np.ascontiguousarray(CALLBACKS[key][1](eta), dtype=np.complex128)
+    return np.ascontiguousarray(CALLBACKS[key](eta), dtype=np.complex128)
 
 
 @numba.njit(cache=True, error_model="numpy")     # object mode inside: no nogil
 def _theodorsen_cb(key, eta):
     with numba.objmode(out="complex128[::1]"):
         out = _theodorsen(key, eta)
-    return out
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _fallback_cb(key, eta):
-    with numba.objmode(out="complex128[::1]"):
-        out = _fallback(key, eta)
     return out
 
 
@@ -271,7 +380,8 @@ def newton(G, theo_on, key, eta0, tol, maxiter, atol, squared, floor,
                 if np.isnan(f[j].real) or np.isnan(f[j].imag):
                     where[q] = j
                     q += 1
-            fb = _fallback_cb(key, pts[where])
+            fb = np.empty(nbad, np.complex128)
+            transfer_fill(G, theo[where], pts[where], rows, cols, vals, l1, l2, fb)
             for q in range(nbad):
                 f[where[q]] = fb[q]
         keep = 0

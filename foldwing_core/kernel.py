@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-__all__ = ["available", "evaluate", "newton", "numpy_path", "rule", "sparse"]
+__all__ = ["available", "evaluate", "newton", "numpy_path", "rule", "sparse", "transfer"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -111,16 +111,25 @@ def _exact(a, dtype):
 _KEYS = itertools.count()
 
 
-def newton(G, theodorsen, fallback, eta0, tol, maxiter, atol, squared, floor,
+def transfer(G, theo, eta, R_sparse, l1, l2, gap_min=None):
+    """log F at ``eta`` from the transfer matrix (Eq. M31, expm compiled), the
+    fallback where :func:`evaluate` returned nan; arguments as for it."""
+    rows, cols, vals = R_sparse
+    return _compiled().transfer(_exact(G, np.float64), _exact(theo, np.complex128),
+                                _exact(eta, np.complex128), rows, cols, vals,
+                                float(l1), float(l2))
+
+
+def newton(G, theodorsen, eta0, tol, maxiter, atol, squared, floor,
            R_sparse, l1, l2, gap_min):
     """:func:`foldwing_core.solve.newton` compiled: the same iterations and
     outputs, (eta, converged, iterations, step, D, S).  ``theodorsen``
-    (η → D(ηc/2U), or None for a model without) and ``fallback`` (η → log F
-    from the transfer matrix) are called back from the compiled loop, once
-    per iteration at most."""
+    (η → D(ηc/2U), or None for a model without) is called back from the
+    compiled loop once per iteration; the transfer-matrix fallback runs
+    compiled inside it."""
     jit = _compiled()
     key = next(_KEYS)
-    jit.CALLBACKS[key] = (theodorsen, fallback)
+    jit.CALLBACKS[key] = theodorsen
     try:
         rows, cols, vals = R_sparse
         return jit.newton(_exact(G, np.float64), theodorsen is not None, key,

@@ -45,7 +45,7 @@ RESEEDS_MAX = 12
 RESEEDS_TOTAL = 48
 
 #: the default continuation step at most this fraction of the last speed
-H_MAX_FRACTION = 0.02
+H_MAX_FRACTION = 0.05
 
 
 @dataclass(frozen=True)

@@ -22,8 +22,7 @@ import numpy as np
 from . import budget, kernel
 from .aero import STEADY, AeroModel, check_model
 from .budget import SolverError, SolverTimeout, budgeted
-from .boundary import (boundary_matrix, characteristic, characteristic_and_basis,
-                       characteristic_tm, kernel_args)
+from .boundary import boundary_matrix, characteristic, characteristic_and_basis, kernel_args
 from .brent import brentq
 from .params import MAX_SPEED, Wing, check_wing, complex_grid, integer, real, short
 from .threads import one_blas_thread
@@ -188,8 +187,7 @@ def newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: int
 def _newton_compiled(wing, aero, U, eta0, tol, maxiter, atol, squared, floor):
     """:func:`newton` through the compiled kernel (foldwing_core/kernel.py)."""
     G, theo, rest = kernel_args(wing, aero, U)
-    return kernel.newton(G, theo, lambda eta: characteristic_tm(wing, aero, eta, U),
-                         eta0, tol, maxiter, atol, squared, floor, *rest)
+    return kernel.newton(G, theo, eta0, tol, maxiter, atol, squared, floor, *rest)
 
 
 def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,

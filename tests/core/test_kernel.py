@@ -51,14 +51,15 @@ def test_kernel_matches_the_numpy_path(wing, aero):
 
 
 def test_public_characteristic_uses_the_kernel_and_falls_back_at_eta_zero():
-    """η = 0 (λ̂ = 0, confluent) goes to the transfer matrix in either path."""
+    """η = 0 (λ̂ = 0, confluent) goes to the transfer matrix in either path (here
+    the compiled one, which agrees with numpy's to round-off at this benign point)."""
     wing = presets.duke(0.5)
     eta = np.array([0.0, 30j, 1 + 60j])
     f = boundary.characteristic(wing, "unsteady", eta, 12.0)
     tm = boundary.characteristic_tm(wing, "unsteady", eta, 12.0)
     assert np.isfinite(f).all()
     assert np.abs(np.expm1(f - tm)).max() < 1e-8        # tm loses digits, the basis does not
-    assert f[0] == tm[0]
+    assert abs(np.expm1(f[0] - tm[0])) < 1e-13
 
 
 def test_foldwing_kernel_numpy_switches_it_off():
@@ -283,7 +284,9 @@ def test_compiled_newton_survives_a_flat_characteristic():
     """F(η ± h) equal to the last bit (dF = 0): numpy's -F0/0 is inf, a bad
     step; numba raises ZeroDivisionError on a complex division by zero.  This
     start (found by a coarse-grid quasi-steady flutter search past divergence,
-    where a ZeroDivisionError reached the user) must give numpy's answer."""
+    where a ZeroDivisionError reached the user) must end as numpy's does:
+    unconverged, finite (the iteration counts differ since the fallback is
+    compiled too: F is flat to ~1e-11 here, its last bits decide the path)."""
     from foldwing_core import solve
     from helpers import random_wings
     wing = random_wings(7, 2)[1].replace(psi=math.radians(45))
@@ -296,5 +299,38 @@ def test_compiled_newton_survives_a_flat_characteristic():
     with kernel.numpy_path():
         ref = solve.newton(wing, "quasi_steady", U, eta0, atol=atol)
     assert kernel._numpy_only == kernel_was
-    assert np.array_equal(ours[1], ref[1]) and np.array_equal(ours[2], ref[2])
+    assert np.array_equal(ours[1], ref[1])
     assert np.isfinite(ours[0]).all()
+
+
+def test_compiled_expm_matches_scipy():
+    """jit.expm (Padé 13, scaling and squaring) against scipy's expm on random
+    complex 6×6 matrices, ‖A‖₁ from 1e-3 to ~1e3: to 1e-15·max(1, ‖A‖₁) of the
+    largest entry (squaring's round-off grows with the norm; seen 3e-16·‖A‖₁)."""
+    from scipy.linalg import expm
+    jit = kernel._compiled()
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        A = (rng.normal(size=(6, 6)) + 1j * rng.normal(size=(6, 6))) * 10 ** rng.uniform(-3, 2)
+        E = expm(A)
+        norm = np.abs(A).sum(axis=0).max()
+        assert np.abs(jit.expm(A) - E).max() <= 1e-15 * max(1.0, norm) * np.abs(E).max()
+
+
+@pytest.mark.parametrize("aero", MODELS)
+def test_compiled_transfer_matrix_matches_the_numpy_one(aero):
+    """The fallback log F (Eq. M31) compiled against boundary.characteristic_tm,
+    over the wings and η of test_kernel_matches_the_numpy_path, to 1e-8 (the
+    tolerance of M30 = M31: the transfer matrix loses digits like
+    e^{2|Re λ*|ℓ*} for stiff states, differently in each implementation;
+    seen 2e-9)."""
+    rng = np.random.default_rng(11)
+    for wing in WINGS:
+        for U in (0.0, 5.0, 40.0):
+            eta = (rng.normal(size=40) * 10 ** rng.uniform(-1, 2.5, 40)
+                   + 1j * rng.uniform(0, 1, 40) * 10 ** rng.uniform(-1, 3, 40))
+            G, theo, rest = boundary.kernel_args(wing, aero, U)
+            d = np.zeros_like(eta) if theo is None else theo(eta)
+            ours = kernel.transfer(G, d, eta, *rest)
+            ref = boundary.characteristic_tm(wing, aero, eta, U)
+            assert np.abs(np.expm1(ours - ref)).max() < 1e-8
