@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from . import kernel, spatial
-from .aero import check_model, theodorsen
+from .aero import check_model
 from .params import Wing
 
 __all__ = ["functionals", "boundary_matrix", "characteristic", "characteristic_tm",
@@ -104,18 +104,12 @@ def sparse_functionals(wing: Wing):
 
 def kernel_args(wing: Wing, aero: str, U: float):
     """What the compiled kernel needs of (wing, model, U∞): (G, the Theodorsen
-    function of η at U∞ or None for a model without, then the functionals'
-    sparse triplets, ℓ1/L, ℓ2/L and CONFLUENCE_GAP as one tuple)."""
+    scale c/(2U∞) of η̄ = ηc/(2U∞) or None for a model without, then the
+    functionals' sparse triplets, ℓ1/L, ℓ2/L and CONFLUENCE_GAP as one tuple)."""
     model = check_model(aero)
-    theo = None
-    if model.theodorsen and U > 0:
-        factor = wing.c / (2.0 * U)
-
-        def theo(eta):
-            with np.errstate(over="ignore", invalid="ignore"):   # η̄ → ∞ is handled
-                return theodorsen(eta * factor)
+    factor = wing.c / (2.0 * U) if model.theodorsen and U > 0 else None
     L = wing.span
-    return (spatial.gamma_polynomials(wing, model, float(U)), theo,
+    return (spatial.gamma_polynomials(wing, model, float(U)), factor,
             (sparse_functionals(wing), wing.l1 / L, wing.l2 / L, CONFLUENCE_GAP))
 
 
@@ -123,12 +117,11 @@ def _compiled(wing: Wing, aero: str, eta, U: float, fallback: bool = False):
     """(log F, D, S) from the compiled kernel (foldwing_core/kernel.py): the
     numpy path's arithmetic, per point; log F is nan where the basis is
     confluent, or with ``fallback`` the compiled transfer matrix's there."""
-    G, theo, rest = kernel_args(wing, aero, U)
-    d = np.zeros_like(eta) if theo is None else theo(eta)
-    f, D, S = kernel.evaluate(G, d, eta, *rest)
+    G, factor, rest = kernel_args(wing, aero, U)
+    f, D, S, theo = kernel.evaluate(G, factor, eta, *rest)
     bad = np.isnan(f)
     if fallback and bad.any():
-        f[bad] = kernel.transfer(G, d[bad], eta[bad], *rest)
+        f[bad] = kernel.transfer(G, theo[bad], eta[bad], *rest)
     return f, D, S
 
 

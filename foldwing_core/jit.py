@@ -199,6 +199,283 @@ def batch(G, theo, eta, rows, cols, vals, l1, l2, gap_min):
     return out, Ds, Ss
 
 
+# --------------------------------------------------------------------------- Theodorsen
+# D(z) = K1(z)/(K0(z) + K1(z)) (aero.theodorsen, Eq. 7) compiled, so that the
+# compiled Newton needs no callback: scipy's kve costs ~2-3 µs a point from
+# Python, this ~0.15 µs.  Principal branch (the cut on z < 0 taken from above,
+# as scipy); D(z̄) = conj D(z) off the cut.  With ρ = |z|, x = Re z:
+#   ρ ≥ 19: the Hankel expansions of K0, K1 (DLMF 10.40.2), D = S1/(S0 + S1);
+#   ρ + x ≤ 2.6 (ρ < 8), ≤ 1.5 (8 ≤ ρ < 19): the power series (DLMF 10.31.1),
+#     whose cancellation grows like e^{ρ+x};
+#   x ≥ -0.45ρ: Steed's continued fraction CF2 for K1/K0 (at most 90 terms here;
+#     it converges too slowly near arg z = ±π to be used there);
+#   the rest (4.7 < ρ < 19, arg z > 0.649π): w = -z, K_n(z) = (-1)^n K_n(w) - iπ I_n(w),
+#     I1/I0 and I0 by Miller's backward recurrence, K1/K0(w) by CF2, I0·K0 by the
+#     Wronskian.
+# Against mpmath (40 digits): ≤ 9.4e-16 relative.  Against scipy ≤ 1.4e-15 over
+# 2.4e6 points except where scipy itself is off (-8 < Re z < 0, |Im z| > 15,
+# eps·|Im z|·e^{-2|Re z|}).  tests/core/test_kernel.py holds it to scipy.
+EPS = 1.1102230246251565e-16
+EULER = 0.57721566490153286061
+LN2 = 0.69314718055994530942
+C1 = 2.6         # series where |z| + Re z <= C1 for |z| < R_C1,
+C1F = 1.5        # ... and |z| + Re z <= C1F for R_C1 <= |z| < R_A
+R_C1 = 8.0
+R_A = 19.0       # Hankel asymptotic expansion for |z| >= R_A
+K_C = 0.45       # continuation z -> -z where Re z < -K_C |z|
+CF2_MAXIT = 600  # cap on CF2 iterations (worst case in the domain: 90)
+
+
+# ---------------------------------------------------------------- tables ---
+def _series_tables(n):
+    t = np.zeros(n)      # 1/(k!)^2
+    th = np.zeros(n)     # H_k/(k!)^2
+    u = np.zeros(n)      # 1/(k!(k+1)!)
+    uh = np.zeros(n)     # (H_k+H_{k+1})/2/(k!(k+1)!)
+    tk = 1.0
+    hk = 0.0
+    for k in range(n):
+        if k > 0:
+            tk /= float(k) * float(k)
+            hk += 1.0 / k
+        t[k] = tk
+        th[k] = tk * hk
+        u[k] = tk / (k + 1.0)
+        uh[k] = tk / (k + 1.0) * (hk + 0.5 / (k + 1.0))
+    return t, th, u, uh
+
+
+def _series_nterms_table(nbins, binw):
+    # out[j]: degree in q = z^2/4 sufficient for |z| < (j+1)*binw: the first
+    # term (|z|^2/4)^n/(n!)^2 that is < 1e-17 times the largest term.
+    out = np.zeros(nbins, dtype=np.int64)
+    for j in range(nbins):
+        rho = (j + 1) * binw
+        q = 0.25 * rho * rho
+        t = 1.0
+        peak = 1.0
+        n = 1
+        while n < 79:
+            t = t * q / (n * n)
+            peak = max(peak, t)
+            if t < 1e-17 * peak and n >= 2:
+                break
+            n += 1
+        out[j] = n
+    return out
+
+
+def _asym_tables(n):
+    # a_k(nu) = a_{k-1}(nu) * (4 nu^2 - (2k-1)^2) / (8k):  C0[k], C1[k] ratios;
+    # RHO[k-1] = smallest |z| with |a_k(1)| / |z|^k <= 1e-17.
+    c0 = np.zeros(n + 1)
+    c1 = np.zeros(n + 1)
+    rho = np.zeros(n + 1)
+    a = 1.0
+    for k in range(1, n + 1):
+        c0[k] = (0.0 - (2 * k - 1) ** 2) / (8.0 * k)
+        c1[k] = (4.0 - (2 * k - 1) ** 2) / (8.0 * k)
+        a *= abs(c1[k])
+        rho[k - 1] = (a / 1e-17) ** (1.0 / k)
+    rho[n] = 0.0
+    return c0, c1, rho
+
+
+SER_T, SER_TH, SER_U, SER_UH = _series_tables(80)
+SER_BINW = 0.25
+SER_N = _series_nterms_table(int(R_A / SER_BINW) + 2, SER_BINW)
+ASY_C0, ASY_C1, ASY_RHO = _asym_tables(60)
+
+
+# ---------------------------------------------------------------- pieces ---
+@njit
+def _series(z, rho):
+    """D(z) from the power series; Im z >= 0 (+0 on the cut), rho = |z|."""
+    n = SER_N[int(rho * (1.0 / SER_BINW))]
+    q = 0.25 * z * z
+    st = SER_T[n] + 0j
+    sth = SER_TH[n] + 0j
+    su = SER_U[n] + 0j
+    suh = SER_UH[n] + 0j
+    for k in range(n - 1, -1, -1):
+        st = st * q + SER_T[k]
+        sth = sth * q + SER_TH[k]
+        su = su * q + SER_U[k]
+        suh = suh * q + SER_UH[k]
+    # log(z/2) + gamma, principal branch (atan2(+0, x<0) = +pi)
+    c = complex(math.log(rho) - LN2 + EULER, math.atan2(z.imag, z.real))
+    zk0 = z * (sth - c * st)
+    zk1 = 1.0 + 2.0 * q * (c * su - suh)
+    return zk1 / (zk0 + zk1)
+
+
+@njit
+def _asym(z, rho):
+    """D(z) from the Hankel expansions of K0 and K1 (|z| >= R_A)."""
+    n = 1
+    while ASY_RHO[n] > rho:
+        n += 1
+    y = 1.0 / z
+    s0 = 1.0 + 0j
+    s1 = 1.0 + 0j
+    for k in range(n, 0, -1):
+        s0 = 1.0 + s0 * (y * ASY_C0[k])
+        s1 = 1.0 + s1 * (y * ASY_C1[k])
+    return s1 / (s0 + s1), n
+
+
+@njit
+def _cf2_h(z, tol, maxit):
+    """h = 1/(b1 + a2/(b2 + a3/(b3 + ...))), b_i = 2(z+i), a_i = -(i-1/2)^2.
+
+    Forward (Wallis) recurrence A_i = b_i A_{i-1} + a_i A_{i-2} (same for B),
+    h = A/B.  Every 4 steps the change of the convergent is tested without a
+    division, |A_i B_{i-4} - A_{i-4} B_i| <= tol |A_i B_{i-4}|, and A, B are
+    rescaled when large.  Returns (h, iterations); h = nan if not converged
+    within maxit iterations.
+    """
+    x = z.real
+    y2 = 2.0 * z.imag           # Im b_i, the same for all i
+    apr = 0.0
+    api = 0.0
+    ar = 1.0
+    ai = 0.0
+    bpr = 1.0
+    bpi = 0.0
+    br = 2.0 * (x + 1.0)
+    bi = y2
+    aor = ar
+    aoi = ai
+    bor = br
+    boi = bi
+    fi = 2.0
+    dr = 2.0 * (x + 2.0)
+    i = 2
+    while i < maxit:
+        for _ in range(4):
+            c = -(fi - 0.5) * (fi - 0.5)
+            anr = dr * ar - y2 * ai + c * apr
+            ani = dr * ai + y2 * ar + c * api
+            bnr = dr * br - y2 * bi + c * bpr
+            bni = dr * bi + y2 * br + c * bpi
+            apr = ar
+            api = ai
+            ar = anr
+            ai = ani
+            bpr = br
+            bpi = bi
+            br = bnr
+            bi = bni
+            fi += 1.0
+            dr += 2.0
+        i += 4
+        # A_i B_old and A_old B_i
+        p1r = ar * bor - ai * boi
+        p1i = ar * boi + ai * bor
+        p2r = aor * br - aoi * bi
+        p2i = aor * bi + aoi * br
+        if abs(p1r - p2r) + abs(p1i - p2i) <= tol * (abs(p1r) + abs(p1i)):
+            return complex(ar, ai) / complex(br, bi), i
+        aor = ar
+        aoi = ai
+        bor = br
+        boi = bi
+        if abs(br) + abs(bi) > 8.7e99:   # rescale by 2^-332 (exact; the test
+            ar *= 1.142987391282275e-100   # above is scale invariant)
+            ai *= 1.142987391282275e-100
+            apr *= 1.142987391282275e-100
+            api *= 1.142987391282275e-100
+            br *= 1.142987391282275e-100
+            bi *= 1.142987391282275e-100
+            bpr *= 1.142987391282275e-100
+            bpi *= 1.142987391282275e-100
+    return complex(np.nan, np.nan), i
+
+
+@njit
+def _direct(z, rho):
+    """D(z) from CF2 on z (region B)."""
+    # a relative error e in h changes D by ~ e/(16 |z|^2); the floor 8 eps
+    # keeps the test above the rounding noise of h (~1-2 ulp)
+    h, n = _cf2_h(z, EPS * max(8.0, 4.0 * rho * rho), CF2_MAXIT)
+    hh = 0.25 * h
+    return (z + 0.5 - hh) / (2.0 * z + 0.5 - hh), n
+
+
+@njit
+def _continuation(z, rho):
+    """D(z) for Im z >= 0, Re z < 0 via w = -z, z = w e^{i pi} (region C)."""
+    w = -z
+    # Miller: y_{k-1} = (2k/w) y_k + y_{k+1}, y_n = 1, y_{n+1} = 0  (y_k ~ I_k(w))
+    n = int(1.1 * rho + 22.0)
+    wi = 1.0 / w
+    ynp = 0.0 + 0j
+    yn = 1.0 + 0j
+    s = 0.0 + 0j
+    for k in range(n, 0, -1):
+        ym = (2.0 * k) * wi * yn + ynp
+        s += yn
+        ynp = yn
+        yn = ym
+    s = 2.0 * s + yn                  # ~ e^w
+    f = ynp / yn                      # I1(w)/I0(w)
+    g = yn / s                        # I0(w) e^-w
+    i0sq = np.exp(2.0 * w) * (g * g)  # I0(w)^2
+    tabs = math.exp(2.0 * w.real)     # ~ |T|
+    h, it = _cf2_h(w, EPS * max(8.0, 0.25 * tabs), CF2_MAXIT)
+    r = (w + 0.5 - 0.25 * h) / w      # K1(w)/K0(w)
+    t = -1j * np.pi * w * i0sq * (r + f)   # -i pi I0(w)/K0(w)  (Wronskian)
+    return (f * t - r) / (1.0 - r + (1.0 + f) * t), it + n
+
+
+@njit
+def _upper(x, y):
+    """D(z) for z = x + i y, y >= 0, 0 < |z| <= 1e8: the regions of the section's comment."""
+    z = complex(x, y)
+    rho = math.sqrt(x * x + y * y)
+    if rho < 1e-150:
+        rho = math.hypot(x, y)
+    if rho >= R_A:
+        return _asym(z, rho)[0]
+    if rho + x <= (C1 if rho < R_C1 else C1F):
+        return _series(z, rho)
+    if x >= -K_C * rho:
+        return _direct(z, rho)[0]
+    return _continuation(z, rho)[0]
+
+
+@njit
+def theodorsen_point(z):
+    """Generalised Theodorsen function D(z) = K1(z)/(K0(z)+K1(z)), complex z."""
+    x = z.real
+    y = z.imag
+    if x == 0.0 and y == 0.0:
+        return 1.0 + 0j
+    if not (math.isfinite(x) and math.isfinite(y)):
+        if math.isinf(x) or math.isinf(y):
+            return 0.5 + 0j
+        return 0.5 + 0.125 / complex(x, y)
+    if x * x + y * y > 0.999e16 and math.hypot(x, y) > 1e8:   # |z| > 1e8
+        return 0.5 + 0.125 / complex(x, y)
+    if y < 0.0:
+        return _upper(x, -y).conjugate()
+    return _upper(x, abs(y))     # y == -0.0 is taken as +0.0 (upper side of the cut)
+
+
+@njit
+def theodorsen_fill(z, factor, out):
+    """out[m] = D(z[m]·factor)."""
+    for m in range(z.size):
+        out[m] = theodorsen_point(z[m] * factor)
+
+
+@numba.njit("complex128[::1](complex128[::1])", cache=True, nogil=True, error_model="numpy")
+def theodorsen(z):
+    out = np.empty(z.size, np.complex128)
+    theodorsen_fill(z, 1.0, out)
+    return out
+
+
 #: Padé(13) coefficients and its θ13 (Higham 2005, scipy's expm): ‖A‖₁ ≤ θ13
 #: gives expm to unit round-off
 _B13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
@@ -305,22 +582,6 @@ def transfer(G, theo, eta, rows, cols, vals, l1, l2):
     return out
 
 
-#: the Python side of the compiled Newton's callback, by call key: the
-#: Theodorsen function of η for the wing, model and speed of that call
-CALLBACKS = {}
-
-
-def _theodorsen(key, eta):
-    return np.ascontiguousarray(CALLBACKS[key](eta), dtype=np.complex128)
-
-
-@numba.njit(cache=True, error_model="numpy")     # object mode inside: no nogil
-def _theodorsen_cb(key, eta):
-    with numba.objmode(out="complex128[::1]"):
-        out = _theodorsen(key, eta)
-    return out
-
-
 @njit
 def _finite(z):
     return np.isfinite(z.real) and np.isfinite(z.imag)
@@ -328,16 +589,16 @@ def _finite(z):
 
 _NEWTON = ("Tuple((complex128[::1], boolean[::1], int64[::1], float64[::1],"
            " complex128[:, :, ::1], complex128[:, :, ::1]))"
-           "(float64[:, ::1], boolean, int64, complex128[::1], float64, int64, float64,"
+           "(float64[:, ::1], float64, complex128[::1], float64, int64, float64,"
            " boolean, float64, int64[::1], int64[::1], float64[::1], float64, float64, float64)")
 
 
-@numba.njit(_NEWTON, cache=True, error_model="numpy")   # callbacks: no nogil
-def newton(G, theo_on, key, eta0, tol, maxiter, atol, squared, floor,
+@numba.njit(_NEWTON, cache=True, nogil=True, error_model="numpy")
+def newton(G, factor, eta0, tol, maxiter, atol, squared, floor,
            rows, cols, vals, l1, l2, gap_min):
     """:func:`foldwing_core.solve.newton`, step for step, compiled: the same
-    lock-step iterations (one Theodorsen call per iteration, through the
-    callbacks of ``key``), the same step rules, the same outputs."""
+    lock-step iterations, step rules and outputs.  ``factor`` = c/(2U∞) for
+    the unsteady model's D(ηc/2U∞), 0 for a model without."""
     n = eta0.size
     eta = eta0.copy()
     conv = np.zeros(n, np.bool_)
@@ -367,7 +628,9 @@ def newton(G, theo_on, key, eta0, tol, maxiter, atol, squared, floor,
             pts[2 * m + j] = e - h[j]
         if squared:
             pts = np.sqrt(pts)
-        theo = _theodorsen_cb(key, pts) if theo_on else np.zeros(3 * m, np.complex128)
+        theo = np.zeros(3 * m, np.complex128)
+        if factor > 0:                   # the unsteady model: D(ηc/2U)
+            theodorsen_fill(pts, factor, theo)
         fill(G, theo, pts, rows, cols, vals, l1, l2, gap_min, f, Ds, Ss)
         nbad = 0
         for j in range(3 * m):

@@ -2,10 +2,12 @@
 
 The same arithmetic as the numpy path of :mod:`foldwing_core.boundary`
 (γ's, :func:`~foldwing_core.spatial._cubic_roots`, eigenvectors, end states,
-R·S, Eq. M30), written per point for numba: the numpy path spends ~1 ms per
-call on the fixed cost of ~150 numpy calls, for a handful of η, where the
-arithmetic is a few microseconds per point.  The tests compare the two to
-1e-12 (tests/core/test_kernel.py).
+R·S, Eq. M30; the transfer matrix M31 where the basis is confluent; the
+Theodorsen function), written per point for numba: the numpy path spends
+~1 ms per call on the fixed cost of ~150 numpy calls, for a handful of η,
+where the arithmetic is a few microseconds per point.  The tests compare the
+two to 1e-12 (tests/core/test_kernel.py).  The tracker's per-step rules
+(:func:`rule`) are the other compiled part: the same source on both paths.
 
 numba is imported on first use, not with the package (its import alone is
 ~0.5 s), and is optional: without it, or with ``FOLDWING_KERNEL=numpy`` in the
@@ -17,12 +19,12 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import itertools
 import os
 
 import numpy as np
 
-__all__ = ["available", "evaluate", "newton", "numpy_path", "rule", "sparse", "transfer"]
+__all__ = ["available", "evaluate", "newton", "numpy_path", "rule", "sparse", "theodorsen",
+           "transfer"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -85,30 +87,36 @@ def sparse(R: np.ndarray):
     return rows.astype(np.int64), cols.astype(np.int64), np.ascontiguousarray(R[rows, cols])
 
 
-def evaluate(G, theo, eta, R_sparse, l1, l2, gap_min):
+def evaluate(G, factor, eta, R_sparse, l1, l2, gap_min):
     """log F (nan where the basis is confluent: the caller falls back), D
-    (N, 12, 12) and S (N, 24, 12) at ``eta`` (1-D complex).
+    (N, 12, 12), S (N, 24, 12) and the Theodorsen values at ``eta`` (1-D complex).
 
-    ``G`` (4, 5): γ_i = G[i] @ [1, η, η², D, Dη]; ``theo`` the Theodorsen
-    values D at ``eta`` (zeros for a model without); ``R_sparse`` the
-    :func:`sparse` form of the (14, 24) stacked functionals (rows 12, 13 are
-    the η² parts of BC9, BC10); ``l1``, ``l2`` the segment lengths over the
-    span; ``gap_min`` the confluence gap of
+    ``G`` (4, 5): γ_i = G[i] @ [1, η, η², D, Dη]; ``factor`` = c/(2U∞) for the
+    Theodorsen function D(η·factor), or None for a model without (D = 0);
+    ``R_sparse`` the :func:`sparse` form of the (14, 24) stacked functionals
+    (rows 12, 13 are the η² parts of BC9, BC10); ``l1``, ``l2`` the segment
+    lengths over the span; ``gap_min`` the confluence gap of
     :data:`~foldwing_core.boundary.CONFLUENCE_GAP`.
     """
+    jit = _compiled()
+    eta = _exact(eta, np.complex128)
+    theo = jit.theodorsen(eta * factor) if factor else np.zeros_like(eta)
     rows, cols, vals = R_sparse
-    return _compiled().batch(_exact(G, np.float64), _exact(theo, np.complex128),
-                             _exact(eta, np.complex128), rows, cols, vals,
-                             float(l1), float(l2), float(gap_min))
+    f, D, S = jit.batch(_exact(G, np.float64), theo, eta, rows, cols, vals,
+                        float(l1), float(l2), float(gap_min))
+    return f, D, S, theo
+
+
+def theodorsen(z) -> np.ndarray:
+    """D(z) = K1/(K0 + K1) compiled (:func:`foldwing_core.aero.theodorsen`'s
+    values, to ~1e-15) at a 1-D complex array."""
+    return _compiled().theodorsen(_exact(z, np.complex128))
 
 
 def _exact(a, dtype):
     """``a`` as the kernel's one signature has it: C-contiguous, writable (a
     read-only array is another numba type, and would cost a compile)."""
     return np.require(a, dtype, ("C", "W"))
-
-
-_KEYS = itertools.count()
 
 
 def transfer(G, theo, eta, R_sparse, l1, l2, gap_min=None):
@@ -120,21 +128,14 @@ def transfer(G, theo, eta, R_sparse, l1, l2, gap_min=None):
                                 float(l1), float(l2))
 
 
-def newton(G, theodorsen, eta0, tol, maxiter, atol, squared, floor,
+def newton(G, factor, eta0, tol, maxiter, atol, squared, floor,
            R_sparse, l1, l2, gap_min):
     """:func:`foldwing_core.solve.newton` compiled: the same iterations and
-    outputs, (eta, converged, iterations, step, D, S).  ``theodorsen``
-    (η → D(ηc/2U), or None for a model without) is called back from the
-    compiled loop once per iteration; the transfer-matrix fallback runs
-    compiled inside it."""
-    jit = _compiled()
-    key = next(_KEYS)
-    jit.CALLBACKS[key] = theodorsen
-    try:
-        rows, cols, vals = R_sparse
-        return jit.newton(_exact(G, np.float64), theodorsen is not None, key,
-                          _exact(np.atleast_1d(eta0), np.complex128), float(tol), int(maxiter),
-                          float(atol), bool(squared), float(floor), rows, cols, vals,
-                          float(l1), float(l2), float(gap_min))
-    finally:
-        del jit.CALLBACKS[key]
+    outputs, (eta, converged, iterations, step, D, S); ``factor`` as for
+    :func:`evaluate`.  Theodorsen's function and the transfer-matrix
+    fallback run compiled inside the loop: no call back into Python."""
+    rows, cols, vals = R_sparse
+    return _compiled().newton(_exact(G, np.float64), float(factor or 0.0),
+                              _exact(np.atleast_1d(eta0), np.complex128), float(tol),
+                              int(maxiter), float(atol), bool(squared), float(floor),
+                              rows, cols, vals, float(l1), float(l2), float(gap_min))

@@ -127,9 +127,15 @@ def _gaps(z):
 def _extrapolate(U, u0, z0, u1, z1, u2, z2, quadratic):
     """Tracker._predict at U from the accepted points (u0, z0), (u1, z1) and,
     if ``quadratic``, (u2, z2): per mode the parabola, or the secant where
-    the mode was real at some but not all three points (a kink)."""
+    the mode was real at some but not all three points (a kink), or where
+    the step is over 4x a spacing of the points (their curvature is then
+    Newton's round-off over a short spacing, amplified by the long step:
+    a parabola through 56.9995, 57.9995, 58 m/s put a real root at -1122
+    rad/s at 60, where it was near 40)."""
     n = z0.size
     out = np.empty(n, np.complex128)
+    if quadratic and (U - u0) > 4.0 * min(u0 - u1, u1 - u2):
+        quadratic = False
     for k in range(n):
         out[k] = z0[k] + (z0[k] - z1[k]) / (u0 - u1) * (U - u0)
         if not quadratic:
@@ -422,11 +428,18 @@ class Tracker:
             # creep (steps of h_min for the rest of the range)
             held = self.converged.copy()
             while True:
-                # the step that reaches U_target lands on it exactly: a
-                # remainder of round-off (U + h a few ulps short) would be a
-                # step of ~1e-14 m/s, from which doubling takes ~50 steps back
+                # the step that reaches U_target lands on it exactly, and no
+                # step is left tiny before it: a remainder of round-off (U + h
+                # a few ulps short) was a step of ~1e-14 m/s, and a remainder
+                # much shorter than h gives the predictor two points too close
+                # to extrapolate from.  Up to 1.25 h it is one step, up to 2 h two
                 rest = U_target - self.U
-                step = rest if h >= rest * (1 - 1e-9) else h
+                if rest <= 1.25 * h:
+                    step = rest
+                elif rest < 2.0 * h:
+                    step = 0.5 * rest
+                else:
+                    step = h
                 U = U_target if step == rest else self.U + step
                 pred = self._predict(U)
                 exited = self._exit(U, pred)
@@ -451,7 +464,7 @@ class Tracker:
             self.steps += 1
             if not ok[held].all():
                 h = h_max / 16
-            elif step >= h:                  # a full step grows the next; one cut short to land does not
+            elif step >= h:                  # a full step grows the next; one cut to land does not
                 h = min(2.0 * h, h_max)
         self._h = h
         return self.eta

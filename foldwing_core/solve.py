@@ -186,8 +186,8 @@ def newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: int
 
 def _newton_compiled(wing, aero, U, eta0, tol, maxiter, atol, squared, floor):
     """:func:`newton` through the compiled kernel (foldwing_core/kernel.py)."""
-    G, theo, rest = kernel_args(wing, aero, U)
-    return kernel.newton(G, theo, eta0, tol, maxiter, atol, squared, floor, *rest)
+    G, factor, rest = kernel_args(wing, aero, U)
+    return kernel.newton(G, factor, eta0, tol, maxiter, atol, squared, floor, *rest)
 
 
 def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,

@@ -199,3 +199,23 @@ def test_a_step_that_reaches_a_grid_speed_lands_on_it():
         assert lc.converged.all() and lc.steps <= 50 + 2 * lc.halvings, (lc.steps, lc.halvings)
         fine = loci(wing, "unsteady", np.linspace(0.0, u_max, 401), 4)
         assert np.allclose(fine.eta[::8], lc.eta, rtol=1e-9, atol=0)
+
+
+def test_no_parabola_through_points_too_close_for_the_step():
+    """Random wing 2 at ψ = 69°, quasi-steady, u_max 200 (bench_domain): a step
+    cut to land on 58 m/s left accepted points at 56.9995, 57.9995 and 58; the
+    parabola through them put mode 3 (a real root near 45 rad/s, about to
+    meet another and leave the axis as an unstable pair) at -1122 rad/s at
+    60, and the restart took the real root -494.6 there: a spurious end of
+    its unstable interval, and the crossing refined on it unconverged.  Now
+    the step is split before landing, and the predictor falls back to the
+    secant for a step over 4x the points' spacing: as on a 4x finer grid."""
+    from helpers import random_wings
+    w = random_wings(15, 4)[2].replace(psi=math.radians(69))
+    r = flutter(w, "quasi_steady", u_max=200.0)
+    fine = flutter(w, "quasi_steady", u_max=200.0, du=0.5)
+    assert r.converged and fine.converged
+    assert [(iv.mode, iv.end is None) for iv in r.intervals] == \
+        [(iv.mode, iv.end is None) for iv in fine.intervals]
+    for a, b in zip(r.intervals, fine.intervals):
+        assert a.onset == pytest.approx(b.onset, rel=1e-7)

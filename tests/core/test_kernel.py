@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from foldwing_core import boundary, kernel, modes, presets
-from foldwing_core.aero import MODELS
+from foldwing_core.aero import MODELS, theodorsen
 from helpers import random_wings
 
 pytestmark = pytest.mark.skipif(not kernel.available(), reason="numba not installed")
@@ -262,7 +262,8 @@ def test_near_root_signature_rule_is_the_null_vector_on_both_paths():
 
 def test_extrapolate_rule_is_exact_on_parabolas_and_linear_at_a_kink():
     """Tracker._predict's rule: a parabola through three points is reproduced
-    (to round-off); a mode real at some but not all of them gets the secant;
+    (to round-off); a mode real at some but not all of them gets the secant,
+    and so does a step over 4x the points' spacing;
     both paths agree to round-off (the compiled one may fuse a multiply-add)."""
     ex = loci_module._extrapolate
     rng = np.random.default_rng(2)
@@ -275,6 +276,10 @@ def test_extrapolate_rule_is_exact_on_parabolas_and_linear_at_a_kink():
         z0, z1, z2 = np.array([3.0 + 0j]), np.array([2.0 + 0j]), np.array([1.0 + 1j])
         assert fn(3.0, 2.0, z0, 1.5, z1, 1.0, z2, True)[0] == 3.0 + (3.0 - 2.0) / 0.5 * 1.0
         assert fn(3.0, 2.0, z0, 1.5, z1, 0.0, z1, False)[0] == 5.0
+        # a step over 4x the points' spacing: the secant, not the parabola
+        z2r = np.array([1.5 + 0j])                            # not collinear: a parabola
+        assert fn(4.5, 2.0, z0, 1.5, z1, 1.0, z2r, True)[0] == 3.0 + 2.0 * 2.5
+        assert fn(3.9, 2.0, z0, 1.5, z1, 1.0, z2r, True)[0] != 3.0 + 2.0 * 1.9
     args = (2.7, 2.0, rng.normal(size=7) + 1j * rng.normal(size=7), 1.4,
             rng.normal(size=7) + 0j, 1.1, rng.normal(size=7) + 1j * rng.normal(size=7), True)
     np.testing.assert_allclose(ex(*args), kernel.rule(ex)(*args), rtol=1e-15)
@@ -329,8 +334,38 @@ def test_compiled_transfer_matrix_matches_the_numpy_one(aero):
         for U in (0.0, 5.0, 40.0):
             eta = (rng.normal(size=40) * 10 ** rng.uniform(-1, 2.5, 40)
                    + 1j * rng.uniform(0, 1, 40) * 10 ** rng.uniform(-1, 3, 40))
-            G, theo, rest = boundary.kernel_args(wing, aero, U)
-            d = np.zeros_like(eta) if theo is None else theo(eta)
+            G, factor, rest = boundary.kernel_args(wing, aero, U)
+            d = np.zeros_like(eta) if factor is None else theodorsen(eta * factor)
             ours = kernel.transfer(G, d, eta, *rest)
             ref = boundary.characteristic_tm(wing, aero, eta, U)
             assert np.abs(np.expm1(ours - ref)).max() < 1e-8
+
+
+def test_compiled_theodorsen_matches_scipys_bessel_functions():
+    """jit's D(z) = K1/(K0 + K1) against aero.theodorsen (scipy's kve) over
+    |z| 1e-6…1e8, every argument, dense near the cut and the region seams
+    (|z| = 19, the series' edge ρ + Re z = 2.6): 3e-15 relative (seen 2.3e-15
+    near |z| = 2 on the positive side, CF2 against Amos), plus scipy's
+    own error where it has one (just left of the imaginary axis, growing like
+    eps·|Im z|·e^{-2|Re z|}: mpmath at 40 digits agrees with ours to 9.4e-16
+    there, measured while the function was written).  And the edge rules:
+    D(0) = 1, D(∞) = 1/2, D(z̄) = conj D(z)."""
+    rng = np.random.default_rng(8)
+    n = 200_000
+    r = 10 ** rng.uniform(-6, 8, n)
+    arg = rng.uniform(-np.pi, np.pi, n)
+    arg[: n // 10] = np.pi * (1 - 10 ** rng.uniform(-12, -0.5, n // 10))     # near the cut
+    r[n // 10: n // 5] = 19.0 * (1 + rng.normal(0, 1e-3, n // 10))          # the seam at 19
+    z = r * np.exp(1j * arg)
+    ours = kernel.theodorsen(z)
+    ref = theodorsen(z)
+    eps = np.finfo(float).eps
+    left = z.real < 0
+    tol = 3e-15 + np.where(left, 4 * eps * np.abs(z.imag) * np.exp(-2 * np.abs(z.real)), 0.0)
+    assert (np.abs(ours / ref - 1) <= tol).all()
+    edge = np.array([0j, complex(np.inf, 0), 1e9 + 1e9j, 3 - 4j, -2 + 1e-300j])
+    got = kernel.theodorsen(edge)
+    assert got[0] == 1 and got[1] == 0.5
+    assert abs(got[2] - (0.5 + 0.125 / edge[2])) < 1e-16
+    assert got[3] == kernel.theodorsen(np.array([3 + 4j]))[0].conjugate()
+    assert abs(got[4] / theodorsen(edge[4:])[0] - 1) < 2e-15      # the cut, from above
