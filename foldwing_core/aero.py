@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Union
 
 import numpy as np
-from scipy.special import kve
 
 from .params import short
 
@@ -124,6 +123,9 @@ def theodorsen(eta_bar) -> np.ndarray:
     >>> np.round(theodorsen([0.0, 1j, 1e9]), 6)
     array([1.      +0.j      , 0.539435-0.100273j, 0.5     +0.j      ])
     """
+    # imported here, not with the package: scipy.special costs ~0.3 s to import,
+    # and a process on the compiled kernel (its own D) never needs it
+    from scipy.special import kve
     z = np.asarray(eta_bar, dtype=complex)
     r = np.abs(z)
     if z.ndim == 1 and r.size and 0 < r.min() and r.max() <= 1e8:

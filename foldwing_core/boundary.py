@@ -118,11 +118,7 @@ def _compiled(wing: Wing, aero: str, eta, U: float, fallback: bool = False):
     numpy path's arithmetic, per point; log F is nan where the basis is
     confluent, or with ``fallback`` the compiled transfer matrix's there."""
     G, factor, rest = kernel_args(wing, aero, U)
-    f, D, S, theo = kernel.evaluate(G, factor, eta, *rest)
-    bad = np.isnan(f)
-    if fallback and bad.any():
-        f[bad] = kernel.transfer(G, theo[bad], eta[bad], *rest)
-    return f, D, S
+    return kernel.evaluate(G, factor, eta, *rest, fallback=fallback)[:3]
 
 
 def _spatial(wing: Wing, aero: str, eta, U: float):

@@ -183,22 +183,6 @@ def fill(G, theo, eta, rows, cols, vals, l1, l2, gap_min, out, Ds, Ss):
                        lh, lam, A, B, Ss[m], Ds[m])
 
 
-_BATCH = ("Tuple((complex128[::1], complex128[:, :, ::1], complex128[:, :, ::1]))"
-          "(float64[:, ::1], complex128[::1], complex128[::1], int64[::1], int64[::1],"
-          " float64[::1], float64, float64, float64)")
-
-
-# one signature, compiled (or loaded from the disk cache) when first used
-@numba.njit(_BATCH, cache=True, nogil=True, error_model="numpy")
-def batch(G, theo, eta, rows, cols, vals, l1, l2, gap_min):
-    n = eta.size
-    out = np.empty(n, np.complex128)
-    Ds = np.empty((n, 12, 12), np.complex128)
-    Ss = np.empty((n, 24, 12), np.complex128)
-    fill(G, theo, eta, rows, cols, vals, l1, l2, gap_min, out, Ds, Ss)
-    return out, Ds, Ss
-
-
 # --------------------------------------------------------------------------- Theodorsen
 # D(z) = K1(z)/(K0(z) + K1(z)) (aero.theodorsen, Eq. 7) compiled, so that the
 # compiled Newton needs no callback: scipy's kve costs ~2-3 µs a point from
@@ -469,7 +453,9 @@ def theodorsen_fill(z, factor, out):
         out[m] = theodorsen_point(z[m] * factor)
 
 
-@numba.njit("complex128[::1](complex128[::1])", cache=True, nogil=True, error_model="numpy")
+# entries used by the tests only: compiled (or loaded) on first call, not at
+# import (each cached entry costs ~0.2 s to load in every new process)
+@njit
 def theodorsen(z):
     out = np.empty(z.size, np.complex128)
     theodorsen_fill(z, 1.0, out)
@@ -571,15 +557,43 @@ def transfer_fill(G, theo, eta, rows, cols, vals, l1, l2, out):
         out[m] = transfer_point(g[0], g[1], g[2], g[3], e, l1, l2, rows, cols, vals, S, D)
 
 
-_TRANSFER = ("complex128[::1](float64[:, ::1], complex128[::1], complex128[::1], int64[::1],"
-             " int64[::1], float64[::1], float64, float64)")
+@njit
+def fall_back(G, theo, eta, rows, cols, vals, l1, l2, f):
+    """f[m] from the transfer matrix wherever it is nan (a confluent basis)."""
+    for m in range(eta.size):
+        if np.isnan(f[m].real) or np.isnan(f[m].imag):
+            transfer_fill(G, theo[m:m + 1], eta[m:m + 1], rows, cols, vals, l1, l2, f[m:m + 1])
 
 
-@numba.njit(_TRANSFER, cache=True, nogil=True, error_model="numpy")
+@njit
 def transfer(G, theo, eta, rows, cols, vals, l1, l2):
     out = np.empty(eta.size, np.complex128)
     transfer_fill(G, theo, eta, rows, cols, vals, l1, l2, out)
     return out
+
+
+_BATCH = ("Tuple((complex128[::1], complex128[:, :, ::1], complex128[:, :, ::1],"
+          " complex128[::1]))(float64[:, ::1], float64, complex128[::1], int64[::1],"
+          " int64[::1], float64[::1], float64, float64, float64, boolean)")
+
+
+# one signature, compiled (or loaded from the disk cache) at import
+@numba.njit(_BATCH, cache=True, nogil=True, error_model="numpy")
+def batch(G, factor, eta, rows, cols, vals, l1, l2, gap_min, fallback):
+    """(log F, D, S, D(ηc/2U)) at every η: ``factor`` = c/(2U∞), 0 for a model
+    without Theodorsen; log F nan where the basis is confluent, or with
+    ``fallback`` the transfer matrix's there."""
+    n = eta.size
+    out = np.empty(n, np.complex128)
+    Ds = np.empty((n, 12, 12), np.complex128)
+    Ss = np.empty((n, 24, 12), np.complex128)
+    theo = np.zeros(n, np.complex128)
+    if factor > 0:
+        theodorsen_fill(eta, factor, theo)
+    fill(G, theo, eta, rows, cols, vals, l1, l2, gap_min, out, Ds, Ss)
+    if fallback:
+        fall_back(G, theo, eta, rows, cols, vals, l1, l2, out)
+    return out, Ds, Ss, theo
 
 
 @njit
@@ -632,21 +646,7 @@ def newton(G, factor, eta0, tol, maxiter, atol, squared, floor,
         if factor > 0:                   # the unsteady model: D(ηc/2U)
             theodorsen_fill(pts, factor, theo)
         fill(G, theo, pts, rows, cols, vals, l1, l2, gap_min, f, Ds, Ss)
-        nbad = 0
-        for j in range(3 * m):
-            if np.isnan(f[j].real) or np.isnan(f[j].imag):
-                nbad += 1
-        if nbad:                         # confluent basis: the transfer matrix
-            where = np.empty(nbad, np.int64)
-            q = 0
-            for j in range(3 * m):
-                if np.isnan(f[j].real) or np.isnan(f[j].imag):
-                    where[q] = j
-                    q += 1
-            fb = np.empty(nbad, np.complex128)
-            transfer_fill(G, theo[where], pts[where], rows, cols, vals, l1, l2, fb)
-            for q in range(nbad):
-                f[where[q]] = fb[q]
+        fall_back(G, theo, pts, rows, cols, vals, l1, l2, f)
         keep = 0
         for j in range(m):
             k = active[j]

@@ -87,9 +87,10 @@ def sparse(R: np.ndarray):
     return rows.astype(np.int64), cols.astype(np.int64), np.ascontiguousarray(R[rows, cols])
 
 
-def evaluate(G, factor, eta, R_sparse, l1, l2, gap_min):
-    """log F (nan where the basis is confluent: the caller falls back), D
-    (N, 12, 12), S (N, 24, 12) and the Theodorsen values at ``eta`` (1-D complex).
+def evaluate(G, factor, eta, R_sparse, l1, l2, gap_min, fallback=False):
+    """(log F, D (N, 12, 12), S (N, 24, 12), the Theodorsen values) at ``eta``
+    (1-D complex); log F is nan where the basis is confluent, or with
+    ``fallback`` the transfer matrix's (Eq. M31) there.
 
     ``G`` (4, 5): γ_i = G[i] @ [1, η, η², D, Dη]; ``factor`` = c/(2U∞) for the
     Theodorsen function D(η·factor), or None for a model without (D = 0);
@@ -98,18 +99,15 @@ def evaluate(G, factor, eta, R_sparse, l1, l2, gap_min):
     lengths over the span; ``gap_min`` the confluence gap of
     :data:`~foldwing_core.boundary.CONFLUENCE_GAP`.
     """
-    jit = _compiled()
-    eta = _exact(eta, np.complex128)
-    theo = jit.theodorsen(eta * factor) if factor else np.zeros_like(eta)
     rows, cols, vals = R_sparse
-    f, D, S = jit.batch(_exact(G, np.float64), theo, eta, rows, cols, vals,
-                        float(l1), float(l2), float(gap_min))
-    return f, D, S, theo
+    return _compiled().batch(_exact(G, np.float64), float(factor or 0.0),
+                             _exact(eta, np.complex128), rows, cols, vals,
+                             float(l1), float(l2), float(gap_min), bool(fallback))
 
 
 def theodorsen(z) -> np.ndarray:
     """D(z) = K1/(K0 + K1) compiled (:func:`foldwing_core.aero.theodorsen`'s
-    values, to ~1e-15) at a 1-D complex array."""
+    values, to ~1e-15) at a 1-D complex array.  For tests: compiled on first call."""
     return _compiled().theodorsen(_exact(z, np.complex128))
 
 
@@ -120,8 +118,10 @@ def _exact(a, dtype):
 
 
 def transfer(G, theo, eta, R_sparse, l1, l2, gap_min=None):
-    """log F at ``eta`` from the transfer matrix (Eq. M31, expm compiled), the
-    fallback where :func:`evaluate` returned nan; arguments as for it."""
+    """log F at ``eta`` from the transfer matrix (Eq. M31, expm compiled) alone,
+    with the Theodorsen values ``theo`` at ``eta``; the rest as for
+    :func:`evaluate` (whose ``fallback`` uses it).  For tests: compiled on
+    first call."""
     rows, cols, vals = R_sparse
     return _compiled().transfer(_exact(G, np.float64), _exact(theo, np.complex128),
                                 _exact(eta, np.complex128), rows, cols, vals,
