@@ -113,12 +113,14 @@ def kernel_args(wing: Wing, aero: str, U: float):
             (sparse_functionals(wing), wing.l1 / L, wing.l2 / L, CONFLUENCE_GAP))
 
 
-def _compiled(wing: Wing, aero: str, eta, U: float, fallback: bool = False):
+def _compiled(wing: Wing, aero: str, eta, U: float, fallback: bool = False,
+              basis: bool = True):
     """(log F, D, S) from the compiled kernel (foldwing_core/kernel.py): the
     numpy path's arithmetic, per point; log F is nan where the basis is
-    confluent, or with ``fallback`` the compiled transfer matrix's there."""
+    confluent, or with ``fallback`` the compiled transfer matrix's there;
+    D and S not kept without ``basis``."""
     G, factor, rest = kernel_args(wing, aero, U)
-    return kernel.evaluate(G, factor, eta, *rest, fallback=fallback)[:3]
+    return kernel.evaluate(G, factor, eta, *rest, fallback=fallback, basis=basis)[:3]
 
 
 def _spatial(wing: Wing, aero: str, eta, U: float):
@@ -242,7 +244,7 @@ def characteristic(wing: Wing, aero: str, eta, U: float) -> np.ndarray:
     """
     eta = np.atleast_1d(np.asarray(eta, dtype=complex))
     if kernel.available():
-        return _compiled(wing, aero, eta, U, fallback=True)[0]
+        return _compiled(wing, aero, eta, U, fallback=True, basis=False)[0]
     return _with_fallback(wing, aero, eta, U, _log_f(*_spatial(wing, aero, eta, U)))
 
 

@@ -168,7 +168,8 @@ def point(g1, g2, g3, g4, eta, l1, l2, rows, cols, vals, gap_min, lh, lam, A, B,
 
 @njit
 def fill(G, theo, eta, rows, cols, vals, l1, l2, gap_min, out, Ds, Ss):
-    """log F, D, S at every η into ``out``, ``Ds``, ``Ss`` (the first eta.size)."""
+    """log F, D, S at every η into ``out``, ``Ds``, ``Ss`` (the first eta.size;
+    or, if they hold one matrix each, as scratch for every η: log F alone)."""
     lh = np.empty(3, np.complex128)
     lam = np.empty(3, np.complex128)
     A = np.empty(3, np.complex128)
@@ -179,8 +180,9 @@ def fill(G, theo, eta, rows, cols, vals, l1, l2, gap_min, out, Ds, Ss):
         d = theo[m]
         for i in range(4):
             g[i] = G[i, 0] + G[i, 1] * e + G[i, 2] * (e * e) + G[i, 3] * d + G[i, 4] * (d * e)
+        j = m if Ds.shape[0] > 1 else 0
         out[m] = point(g[0], g[1], g[2], g[3], e, l1, l2, rows, cols, vals, gap_min,
-                       lh, lam, A, B, Ss[m], Ds[m])
+                       lh, lam, A, B, Ss[j], Ds[j])
 
 
 # --------------------------------------------------------------------------- Theodorsen
@@ -574,19 +576,21 @@ def transfer(G, theo, eta, rows, cols, vals, l1, l2):
 
 _BATCH = ("Tuple((complex128[::1], complex128[:, :, ::1], complex128[:, :, ::1],"
           " complex128[::1]))(float64[:, ::1], float64, complex128[::1], int64[::1],"
-          " int64[::1], float64[::1], float64, float64, float64, boolean)")
+          " int64[::1], float64[::1], float64, float64, float64, boolean, boolean)")
 
 
 # one signature, compiled (or loaded from the disk cache) at import
 @numba.njit(_BATCH, cache=True, nogil=True, error_model="numpy")
-def batch(G, factor, eta, rows, cols, vals, l1, l2, gap_min, fallback):
+def batch(G, factor, eta, rows, cols, vals, l1, l2, gap_min, fallback, basis):
     """(log F, D, S, D(ηc/2U)) at every η: ``factor`` = c/(2U∞), 0 for a model
     without Theodorsen; log F nan where the basis is confluent, or with
-    ``fallback`` the transfer matrix's there."""
+    ``fallback`` the transfer matrix's there.  Without ``basis`` D and S are
+    not kept (a scan of 800 η would write 5.5 MB of them): one each, scratch."""
     n = eta.size
     out = np.empty(n, np.complex128)
-    Ds = np.empty((n, 12, 12), np.complex128)
-    Ss = np.empty((n, 24, 12), np.complex128)
+    k = n if basis else 1
+    Ds = np.empty((k, 12, 12), np.complex128)
+    Ss = np.empty((k, 24, 12), np.complex128)
     theo = np.zeros(n, np.complex128)
     if factor > 0:
         theodorsen_fill(eta, factor, theo)

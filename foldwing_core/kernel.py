@@ -87,10 +87,11 @@ def sparse(R: np.ndarray):
     return rows.astype(np.int64), cols.astype(np.int64), np.ascontiguousarray(R[rows, cols])
 
 
-def evaluate(G, factor, eta, R_sparse, l1, l2, gap_min, fallback=False):
+def evaluate(G, factor, eta, R_sparse, l1, l2, gap_min, fallback=False, basis=True):
     """(log F, D (N, 12, 12), S (N, 24, 12), the Theodorsen values) at ``eta``
     (1-D complex); log F is nan where the basis is confluent, or with
-    ``fallback`` the transfer matrix's (Eq. M31) there.
+    ``fallback`` the transfer matrix's (Eq. M31) there.  ``basis`` False: D
+    and S are not returned (arrays of one scratch matrix), for log F alone.
 
     ``G`` (4, 5): γ_i = G[i] @ [1, η, η², D, Dη]; ``factor`` = c/(2U∞) for the
     Theodorsen function D(η·factor), or None for a model without (D = 0);
@@ -102,7 +103,8 @@ def evaluate(G, factor, eta, R_sparse, l1, l2, gap_min, fallback=False):
     rows, cols, vals = R_sparse
     return _compiled().batch(_exact(G, np.float64), float(factor or 0.0),
                              _exact(eta, np.complex128), rows, cols, vals,
-                             float(l1), float(l2), float(gap_min), bool(fallback))
+                             float(l1), float(l2), float(gap_min), bool(fallback),
+                             bool(basis))
 
 
 def theodorsen(z) -> np.ndarray:
