@@ -19,6 +19,7 @@ from typing import Callable, Union
 
 import numpy as np
 
+from . import threads
 from .params import short
 
 __all__ = ["AeroModel", "MODELS", "STEADY", "QUASI_STEADY", "UNSTEADY", "check_model",
@@ -125,7 +126,7 @@ def theodorsen(eta_bar) -> np.ndarray:
     """
     # imported here, not with the package: scipy.special costs ~0.3 s to import,
     # and a process on the compiled kernel (its own D) never needs it
-    from scipy.special import kve
+    kve = threads.load("scipy.special").kve
     z = np.asarray(eta_bar, dtype=complex)
     r = np.abs(z)
     if z.ndim == 1 and r.size and 0 < r.min() and r.max() <= 1e8:

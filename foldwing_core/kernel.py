@@ -23,6 +23,8 @@ import os
 
 import numpy as np
 
+from . import threads
+
 __all__ = ["available", "evaluate", "newton", "numpy_path", "rule", "sparse", "theodorsen",
            "transfer"]
 
@@ -33,10 +35,10 @@ def _compiled():
     if os.environ.get("FOLDWING_KERNEL", "").strip().lower() == "numpy":
         return None
     try:
-        from . import jit               # imports numba; compiles or loads the disk cache
+        # imports numba (and with it scipy's BLAS); compiles or loads the disk cache
+        return threads.load(__package__ + ".jit")
     except ImportError:
         return None
-    return jit
 
 
 _numpy_only = False

@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from . import threads
 from .aero import check_model, load_coefficients, load_polynomials, theodorsen
 from .params import Wing
 
@@ -242,8 +243,8 @@ def state_matrix(g1, g2, g3, g4):
 
 def transfer(K, y: float):
     """Transfer matrix expm(K* y*) (N, 6, 6): state at y* from state at 0."""
-    from scipy.linalg import expm        # only the fallback needs it: not at import
-    return expm(K * y)
+    # only the numpy path's fallback needs it: not at import
+    return threads.load("scipy.linalg").expm(K * y)
 
 
 #: the series of c_4 and c_5, rows j = 0..8: 1/(2j+4)!, 1/(2j+5)!

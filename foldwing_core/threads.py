@@ -16,17 +16,19 @@ is inside a library call, BLAS runs single-threaded for the whole process.
 from __future__ import annotations
 
 import functools
+import importlib
 import os
+import sys
 import threading
 
 from threadpoolctl import ThreadpoolController
 
-__all__ = ["one_blas_thread", "limit_process"]
+__all__ = ["one_blas_thread", "limit_process", "load"]
 
 _lock = threading.Lock()
 _depth = 0                  # library calls in progress in this process (all threads)
-_limiter = None             # the outermost call's limiter: it restores the caller's limits
-_controller = None          # found once: building one scans the loaded libraries (~1.3 ms)
+_limiters = []              # the limiters of the calls in progress: they restore the caller's limits
+_controller = None          # found once, and again after load(): a scan costs ~1.3 ms
 
 
 def _blas_to_one():
@@ -34,8 +36,8 @@ def _blas_to_one():
 
     A threadpool_limits() per call would rescan the process's libraries, 1.7 ms a
     call (more than a mode_shape); a cached controller limits in ~20 µs.  It is
-    built at the first call, after numpy's and scipy's BLAS are loaded (the
-    library imports both at import time).
+    built at the first call and again whenever :func:`load` brings in a module
+    that may load another BLAS (scipy's comes with the compiled kernel).
     """
     global _controller
     if _controller is None:
@@ -44,20 +46,37 @@ def _blas_to_one():
 
 
 def _enter() -> None:
-    global _depth, _limiter
+    global _depth
     with _lock:
         if _depth == 0:
-            _limiter = _blas_to_one()
+            _limiters.append(_blas_to_one())
         _depth += 1
 
 
 def _exit() -> None:
-    global _depth, _limiter
+    global _depth
     with _lock:
         _depth -= 1
         if _depth == 0:
-            _limiter.restore_original_limits()
-            _limiter = None
+            while _limiters:             # the last one first: the first knows the caller's limits
+                _limiters.pop().restore_original_limits()
+
+
+def load(name: str):
+    """``importlib.import_module(name)``; the first time, the BLAS libraries are
+    scanned again, and one that the import loaded is limited too if a call is
+    in progress (the library imports scipy and numba lazily: scipy's BLAS
+    arrives mid-call)."""
+    module = sys.modules.get(name)
+    if module is not None:
+        return module
+    module = importlib.import_module(name)
+    global _controller
+    with _lock:
+        _controller = ThreadpoolController()
+        if _depth > 0:
+            _limiters.append(_controller.limit(limits=1, user_api="blas"))
+    return module
 
 
 def one_blas_thread(fn):

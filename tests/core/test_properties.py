@@ -117,8 +117,9 @@ def test_an_outer_budget_is_not_capped_by_inner_calls(monkeypatch):
     """flutter() calls loci(), which may call eigenvalues(): without budgets of
     their own they run under the outer one, not under DEFAULT."""
     import foldwing_core.budget as budget
-    monkeypatch.setattr(budget, "DEFAULT", 0.02)
-    r = flutter(presets.duke(0.5), "unsteady", u_max=30.0, du=1.0, time_budget=math.inf)
+    # a budget far below the call's cost (~10 ms since the compiled kernel)
+    monkeypatch.setattr(budget, "DEFAULT", 0.001)
+    r = flutter(presets.duke(0.5), "unsteady", u_max=30.0, du=0.25, time_budget=math.inf)
     assert r.kind == "flutter"
-    with pytest.raises(SolverTimeout, match=r"^flutter\(\) exceeded its time budget of 0\.02 s"):
-        flutter(presets.duke(0.5), "unsteady", u_max=30.0, du=1.0)
+    with pytest.raises(SolverTimeout, match=r"^flutter\(\) exceeded its time budget of 0\.001 s"):
+        flutter(presets.duke(0.5), "unsteady", u_max=30.0, du=0.25)

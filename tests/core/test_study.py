@@ -245,8 +245,11 @@ def test_a_worker_killed_mid_study(cluster, tmp_path):
     with KilledWorker at once, and the study reruns it one point per task (the path
     that isolates a point that kills workers)."""
     addr, workers, allowed = cluster
+    # points of ~0.1 s (a 0.1 m/s grid): the study must outlast the kill, which
+    # waits 0.3 s to find the busy worker (with the cheap 1 m/s grid, ~10 ms a
+    # point since the compiled kernel, it was over before the kill)
     s = _study({"fold_angle_deg": {"start": 0, "stop": 72, "step": 8}, "k": [0.4, 2.0]},
-               chunk_size=2)
+               compute={"du": 0.1}, chunk_size=2)
     killed = []
     import psutil                                   # distributed's own dependency
 
@@ -279,7 +282,7 @@ def test_a_worker_killed_mid_study(cluster, tmp_path):
         r = df.iloc[i]
         w = presets.duke().replace(psi=math.radians(r.fold_angle_deg), k=r.k_N_m_per_rad)
         assert r.flutter_speed_m_s == flutter(w, "unsteady", first_only=True,
-                                              **CHEAP).flutter_speed
+                                              **{**CHEAP, "du": 0.1}).flutter_speed
 
 
 def _digest(path):
