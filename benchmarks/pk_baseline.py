@@ -258,7 +258,8 @@ LADDER = [(2, 2, 1e-4), (2, 2, 1e-7), (3, 3, 1e-7), (4, 4, 1e-7), (4, 4, 1e-9),
 def compare(name: str, wing, u_max: float, du_pk: float, repeat: int, ladder=LADDER):
     """Print the flutter comparison for one wing.  Returns a dict: ``ours``
     (wall, CPU) s and ``err_ours``; ``pk`` (label, wall, CPU, error) of the
-    cheapest p-k at ≤ 1e-6, or None; ``U_ref`` m/s."""
+    cheapest p-k at ≤ 1e-6, or None; ``U_ref`` m/s.  The two times returned
+    for the ratio are from alternated runs of ours and that p-k."""
     beam = Beam.from_wing(wing)
     U_ref, eta_ref = exact_flutter(wing, u_max)
     # ours on the p-k sweep's grid: both methods sample stability every du_pk
@@ -280,10 +281,25 @@ def compare(name: str, wing, u_max: float, du_pk: float, repeat: int, ladder=LAD
         label = f"p-k {nb}+{nt} modes, tol {tol:.0e}"
         print(f"   {label:34} {U:16.10f} {err:10.1e} {t * 1e3:10.1f} {c * 1e3:9.1f}")
         if hit is None and err <= 1e-6:
-            hit = (label, t, c, err)
+            hit = (label, t, c, err, (nb, nt, tol))
     if hit:
+        # the ratio itself measured side by side: this shared machine's speed
+        # drifts by up to 2x between the rows above, so ours and that p-k are
+        # timed alternately, 2·repeat + 1 times each, and the best of each taken
+        nb, nt, tol = hit[4]
+        model_runs = [lambda: flutter(wing, "unsteady", u_max=u_max, n_modes=4, du=du_pk),
+                      lambda: AssumedModes(beam, nb, nt).flutter(u_max, du_pk,
+                                                                 min(4, nb + nt), tol)]
+        best = [(math.inf, math.inf), (math.inf, math.inf)]
+        for _ in range(2 * repeat + 1):
+            for j, run in enumerate(model_runs):
+                (t, c), _ = best_time(run, 1)
+                best[j] = (min(best[j][0], t), min(best[j][1], c))
+        (t_ours, c_ours), (t_pk, c_pk) = best
+        hit = (hit[0], t_pk, c_pk, hit[3])
         print(f"   at 1e-6: ours {err_ours:.0e}, {hit[0]} {hit[3]:.0e}: p-k / ours = "
-              f"{hit[1] / t_ours:.2f}x wall, {hit[2] / c_ours:.2f}x CPU")
+              f"{t_pk / t_ours:.2f}x wall, {c_pk / c_ours:.2f}x CPU (alternated, best of "
+              f"{2 * repeat + 1}: ours {t_ours * 1e3:.1f} ms, p-k {t_pk * 1e3:.1f} ms)")
     else:
         print("   p-k did not reach 1e-6 on this ladder")
     return dict(ours=(t_ours, c_ours), err_ours=err_ours, pk=hit, U_ref=U_ref)
