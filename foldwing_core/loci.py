@@ -44,7 +44,12 @@ NEWTON_ITER = 25
 RESEEDS_MAX = 12
 RESEEDS_TOTAL = 48
 
-#: the default continuation step at most this fraction of the last speed
+#: the default continuation step at most this fraction of the last speed.
+#: Measured (228 flutter calls, duke, Goland and 2 random wings, ψ every 5°, 3
+#: models, u_max 100, du = 5): with no cap at all the same results as with 2 %
+#: (and as du = 1 up to windows narrower than 5 m/s), in 6198 steps against
+#: 14746; with du = 10 uncapped, 5 calls were unconverged.  5 % is the step
+#: measured safe, not a limit found
 H_MAX_FRACTION = 0.05
 
 
@@ -478,7 +483,7 @@ def loci(wing: Wing, aero: str, speeds, n_modes: int = 6, h_max: float | None = 
     """Track the first ``n_modes`` still-air modes over ``speeds`` (m/s, ascending, ≥ 0).
 
     ``h_max`` bounds the continuation step (default: the largest requested
-    spacing, and at most 2 % of the last speed).  ``stop(eta)``, if given, is
+    spacing, and at most 5 % of the last speed).  ``stop(eta)``, if given, is
     called with the rows tracked so far (i+1, n_modes); when it returns True
     tracking ends and the loci end at that speed.  ``time_budget`` (s) as
     for :func:`~foldwing_core.solve.eigenvalues`.
