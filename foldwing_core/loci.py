@@ -433,18 +433,14 @@ class Tracker:
             # creep (steps of h_min for the rest of the range)
             held = self.converged.copy()
             while True:
-                # the step that reaches U_target lands on it exactly, and no
-                # step is left tiny before it: a remainder of round-off (U + h
-                # a few ulps short) was a step of ~1e-14 m/s, and a remainder
-                # much shorter than h gives the predictor two points too close
-                # to extrapolate from.  Up to 1.25 h it is one step, up to 2 h two
+                # the step that reaches U_target lands on it exactly: a
+                # remainder of round-off (U + h a few ulps short) was a step of
+                # ~1e-14 m/s, from which doubling took ~50 steps back.  (A short
+                # last step leaves two close points: _extrapolate takes the
+                # secant after it.  Splitting the remainder into equal steps
+                # instead left 2 of bench_domain's steady calls unconverged.)
                 rest = U_target - self.U
-                if rest <= 1.25 * h:
-                    step = rest
-                elif rest < 2.0 * h:
-                    step = 0.5 * rest
-                else:
-                    step = h
+                step = rest if h >= rest * (1 - 1e-9) else h
                 U = U_target if step == rest else self.U + step
                 pred = self._predict(U)
                 exited = self._exit(U, pred)

@@ -208,8 +208,8 @@ def test_no_parabola_through_points_too_close_for_the_step():
     meet another and leave the axis as an unstable pair) at -1122 rad/s at
     60, and the restart took the real root -494.6 there: a spurious end of
     its unstable interval, and the crossing refined on it unconverged.  Now
-    the step is split before landing, and the predictor falls back to the
-    secant for a step over 4x the points' spacing: as on a 4x finer grid."""
+    the predictor falls back to the secant for a step over 4x the points'
+    spacing: as on a 4x finer grid."""
     from helpers import random_wings
     w = random_wings(15, 4)[2].replace(psi=math.radians(69))
     r = flutter(w, "quasi_steady", u_max=200.0)
