@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .aero import AeroModel, check_model
 from . import kernel
+from .aero import AeroModel, check_model
 from .boundary import static_characteristic
 from .brent import brentq
 from .budget import SolverTimeout, budgeted
