@@ -120,7 +120,7 @@ def _compiled(wing: Wing, aero: str, eta, U: float, fallback: bool = False,
     confluent, or with ``fallback`` the compiled transfer matrix's there;
     D and S not kept without ``basis``."""
     G, factor, rest = kernel_args(wing, aero, U)
-    return kernel.evaluate(G, factor, eta, *rest, fallback=fallback, basis=basis)[:3]
+    return kernel.evaluate(G, factor, eta, *rest, fallback=fallback, basis=basis)
 
 
 def _spatial(wing: Wing, aero: str, eta, U: float):
@@ -175,15 +175,8 @@ def characteristic_tm(wing: Wing, aero: str, eta, U) -> np.ndarray:
     g = np.broadcast_arrays(*spatial.gammas_direct(wing, aero, eta, U))
     K = spatial.state_matrix(*g)
     L = wing.span
-    S = np.zeros((K.shape[0], 24, 12), dtype=complex)
-    eye = np.eye(6)
-    S[:, IN0:INL, 0:6] = eye                       # the basis is the initial state
-    S[:, INL:OUT0, 0:6] = spatial.transfer(K, wing.l1 / L)
-    S[:, OUT0:OUTL, 6:12] = eye
-    S[:, OUTL:, 6:12] = spatial.transfer(K, wing.l2 / L)
-    sign, logabs = np.linalg.slogdet(_apply(wing, eta, S))
-    with np.errstate(divide="ignore"):          # an exact root: log F = -inf
-        return logabs + np.log(sign)
+    return _transfer_log_f(wing, eta, spatial.transfer(K, wing.l1 / L),
+                           spatial.transfer(K, wing.l2 / L))
 
 
 def static_characteristic(wing: Wing, U) -> np.ndarray:
@@ -197,13 +190,19 @@ def static_characteristic(wing: Wing, U) -> np.ndarray:
     eta = np.zeros(U.shape, complex)
     g1, _, g3, _ = spatial.gammas_direct(wing, "steady", eta, U)   # γ2 = γ4 = 0 at η = 0
     L = wing.span
-    S = np.zeros((U.size, 24, 12), dtype=complex)
+    T = spatial.static_transfer(g1, g3, [wing.l1 / L, wing.l2 / L])
+    return _transfer_log_f(wing, eta, T[:, 0], T[:, 1])
+
+
+def _transfer_log_f(wing: Wing, eta, T1, T2) -> np.ndarray:
+    """log F of M31 from the segments' transfer matrices T1, T2 (N, 6, 6): the
+    basis is each segment's initial state, its far end T·s(0)."""
+    S = np.zeros((T1.shape[0], 24, 12), dtype=complex)
     eye = np.eye(6)
     S[:, IN0:INL, 0:6] = eye
-    T = spatial.static_transfer(g1, g3, [wing.l1 / L, wing.l2 / L])
-    S[:, INL:OUT0, 0:6] = T[:, 0]
+    S[:, INL:OUT0, 0:6] = T1
     S[:, OUT0:OUTL, 6:12] = eye
-    S[:, OUTL:, 6:12] = T[:, 1]
+    S[:, OUTL:, 6:12] = T2
     sign, logabs = np.linalg.slogdet(_apply(wing, eta, S))
     with np.errstate(divide="ignore"):          # an exact root: log F = -inf
         return logabs + np.log(sign)

@@ -167,6 +167,13 @@ def point(g1, g2, g3, g4, eta, l1, l2, rows, cols, vals, gap_min, lh, lam, A, B,
 
 
 @njit
+def gammas(G, e, d, g):
+    """g[i] = γ_i at η = e with D = d: G[i] @ [1, η, η², D, Dη] (spatial.gammas)."""
+    for i in range(4):
+        g[i] = G[i, 0] + G[i, 1] * e + G[i, 2] * (e * e) + G[i, 3] * d + G[i, 4] * (d * e)
+
+
+@njit
 def fill(G, theo, eta, rows, cols, vals, l1, l2, gap_min, out, Ds, Ss):
     """log F, D, S at every η into ``out``, ``Ds``, ``Ss`` (the first eta.size;
     or, if they hold one matrix each, as scratch for every η: log F alone)."""
@@ -176,12 +183,9 @@ def fill(G, theo, eta, rows, cols, vals, l1, l2, gap_min, out, Ds, Ss):
     B = np.empty(3, np.complex128)
     g = np.empty(4, np.complex128)
     for m in range(eta.size):
-        e = eta[m]
-        d = theo[m]
-        for i in range(4):
-            g[i] = G[i, 0] + G[i, 1] * e + G[i, 2] * (e * e) + G[i, 3] * d + G[i, 4] * (d * e)
+        gammas(G, eta[m], theo[m], g)
         j = m if Ds.shape[0] > 1 else 0
-        out[m] = point(g[0], g[1], g[2], g[3], e, l1, l2, rows, cols, vals, gap_min,
+        out[m] = point(g[0], g[1], g[2], g[3], eta[m], l1, l2, rows, cols, vals, gap_min,
                        lh, lam, A, B, Ss[j], Ds[j])
 
 
@@ -307,7 +311,7 @@ def _asym(z, rho):
     for k in range(n, 0, -1):
         s0 = 1.0 + s0 * (y * ASY_C0[k])
         s1 = 1.0 + s1 * (y * ASY_C1[k])
-    return s1 / (s0 + s1), n
+    return s1 / (s0 + s1)
 
 
 @njit
@@ -317,7 +321,7 @@ def _cf2_h(z, tol, maxit):
     Forward (Wallis) recurrence A_i = b_i A_{i-1} + a_i A_{i-2} (same for B),
     h = A/B.  Every 4 steps the change of the convergent is tested without a
     division, |A_i B_{i-4} - A_{i-4} B_i| <= tol |A_i B_{i-4}|, and A, B are
-    rescaled when large.  Returns (h, iterations); h = nan if not converged
+    rescaled when large.  Returns h; nan if not converged
     within maxit iterations.
     """
     x = z.real
@@ -361,7 +365,7 @@ def _cf2_h(z, tol, maxit):
         p2r = aor * br - aoi * bi
         p2i = aor * bi + aoi * br
         if abs(p1r - p2r) + abs(p1i - p2i) <= tol * (abs(p1r) + abs(p1i)):
-            return complex(ar, ai) / complex(br, bi), i
+            return complex(ar, ai) / complex(br, bi)
         aor = ar
         aoi = ai
         bor = br
@@ -375,7 +379,7 @@ def _cf2_h(z, tol, maxit):
             bi *= 1.142987391282275e-100
             bpr *= 1.142987391282275e-100
             bpi *= 1.142987391282275e-100
-    return complex(np.nan, np.nan), i
+    return complex(np.nan, np.nan)
 
 
 @njit
@@ -383,9 +387,9 @@ def _direct(z, rho):
     """D(z) from CF2 on z (region B)."""
     # a relative error e in h changes D by ~ e/(16 |z|^2); the floor 8 eps
     # keeps the test above the rounding noise of h (~1-2 ulp)
-    h, n = _cf2_h(z, EPS * max(8.0, 4.0 * rho * rho), CF2_MAXIT)
+    h = _cf2_h(z, EPS * max(8.0, 4.0 * rho * rho), CF2_MAXIT)
     hh = 0.25 * h
-    return (z + 0.5 - hh) / (2.0 * z + 0.5 - hh), n
+    return (z + 0.5 - hh) / (2.0 * z + 0.5 - hh)
 
 
 @njit
@@ -408,10 +412,10 @@ def _continuation(z, rho):
     g = yn / s                        # I0(w) e^-w
     i0sq = np.exp(2.0 * w) * (g * g)  # I0(w)^2
     tabs = math.exp(2.0 * w.real)     # ~ |T|
-    h, it = _cf2_h(w, EPS * max(8.0, 0.25 * tabs), CF2_MAXIT)
+    h = _cf2_h(w, EPS * max(8.0, 0.25 * tabs), CF2_MAXIT)
     r = (w + 0.5 - 0.25 * h) / w      # K1(w)/K0(w)
     t = -1j * np.pi * w * i0sq * (r + f)   # -i pi I0(w)/K0(w)  (Wronskian)
-    return (f * t - r) / (1.0 - r + (1.0 + f) * t), it + n
+    return (f * t - r) / (1.0 - r + (1.0 + f) * t)
 
 
 @njit
@@ -422,12 +426,12 @@ def _upper(x, y):
     if rho < 1e-150:
         rho = math.hypot(x, y)
     if rho >= R_A:
-        return _asym(z, rho)[0]
+        return _asym(z, rho)
     if rho + x <= (C1 if rho < R_C1 else C1F):
         return _series(z, rho)
     if x >= -K_C * rho:
-        return _direct(z, rho)[0]
-    return _continuation(z, rho)[0]
+        return _direct(z, rho)
+    return _continuation(z, rho)
 
 
 @njit
@@ -550,13 +554,10 @@ def transfer_fill(G, theo, eta, rows, cols, vals, l1, l2, out):
     """log F by the transfer matrix at every η into ``out``."""
     S = np.empty((24, 12), np.complex128)
     D = np.empty((12, 12), np.complex128)
+    g = np.empty(4, np.complex128)
     for m in range(eta.size):
-        e = eta[m]
-        d = theo[m]
-        g = np.empty(4, np.complex128)
-        for i in range(4):
-            g[i] = G[i, 0] + G[i, 1] * e + G[i, 2] * (e * e) + G[i, 3] * d + G[i, 4] * (d * e)
-        out[m] = transfer_point(g[0], g[1], g[2], g[3], e, l1, l2, rows, cols, vals, S, D)
+        gammas(G, eta[m], theo[m], g)
+        out[m] = transfer_point(g[0], g[1], g[2], g[3], eta[m], l1, l2, rows, cols, vals, S, D)
 
 
 @njit
@@ -574,15 +575,15 @@ def transfer(G, theo, eta, rows, cols, vals, l1, l2):
     return out
 
 
-_BATCH = ("Tuple((complex128[::1], complex128[:, :, ::1], complex128[:, :, ::1],"
-          " complex128[::1]))(float64[:, ::1], float64, complex128[::1], int64[::1],"
-          " int64[::1], float64[::1], float64, float64, float64, boolean, boolean)")
+_BATCH = ("Tuple((complex128[::1], complex128[:, :, ::1], complex128[:, :, ::1]))"
+          "(float64[:, ::1], float64, complex128[::1], int64[::1], int64[::1],"
+          " float64[::1], float64, float64, float64, boolean, boolean)")
 
 
 # one signature, compiled (or loaded from the disk cache) at import
 @numba.njit(_BATCH, cache=True, nogil=True, error_model="numpy")
 def batch(G, factor, eta, rows, cols, vals, l1, l2, gap_min, fallback, basis):
-    """(log F, D, S, D(ηc/2U)) at every η: ``factor`` = c/(2U∞), 0 for a model
+    """(log F, D, S) at every η: ``factor`` = c/(2U∞) of D(ηc/2U∞), 0 for a model
     without Theodorsen; log F nan where the basis is confluent, or with
     ``fallback`` the transfer matrix's there.  Without ``basis`` D and S are
     not kept (a scan of 800 η would write 5.5 MB of them): one each, scratch."""
@@ -597,7 +598,7 @@ def batch(G, factor, eta, rows, cols, vals, l1, l2, gap_min, fallback, basis):
     fill(G, theo, eta, rows, cols, vals, l1, l2, gap_min, out, Ds, Ss)
     if fallback:
         fall_back(G, theo, eta, rows, cols, vals, l1, l2, out)
-    return out, Ds, Ss, theo
+    return out, Ds, Ss
 
 
 @njit

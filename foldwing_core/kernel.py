@@ -90,8 +90,7 @@ def sparse(R: np.ndarray):
 
 
 def evaluate(G, factor, eta, R_sparse, l1, l2, gap_min, fallback=False, basis=True):
-    """(log F, D (N, 12, 12), S (N, 24, 12), the Theodorsen values) at ``eta``
-    (1-D complex); log F is nan where the basis is confluent, or with
+    """(log F, D (N, 12, 12), S (N, 24, 12)) at ``eta`` (1-D complex); log F is nan where the basis is confluent, or with
     ``fallback`` the transfer matrix's (Eq. M31) there.  ``basis`` False: D
     and S are not returned (arrays of one scratch matrix), for log F alone.
 
