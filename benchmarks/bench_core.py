@@ -91,18 +91,27 @@ def fig7_case(step):
             f"{found}/{n} found, all converged: {ok}, U to 1e-6")
 
 
-def envelope_case():
+def envelope_cases():
     """The node's default envelope (46 fold angles x 121 speeds x 6 modes,
-    unsteady, 2 spawned workers), built cold: new processes, no cache."""
+    unsteady, 2 workers), as the node builds it (foldwing_ros.envelope.start_build):
+    the first build of a new process, which starts the solver server (it loads
+    the kernel, then forks the workers), then a parameter change (the hinge
+    stiffness: a new envelope, nothing cached), whose workers fork from the warm
+    server.  The target is the second: "a parameter change is served exactly
+    within a couple of seconds"."""
     from foldwing_core import Grid
     from foldwing_ros.envelope import start_build
     g = Grid()
-    t = time.perf_counter()
-    env = start_build(presets.duke(), "unsteady", g, 2).result()
-    t = time.perf_counter() - t
     n = len(g.psi) * len(g.speeds)
-    return (f"envelope build, default grid ({len(g.psi)} x {len(g.speeds)} x {g.n_modes}), cold",
-            t, None, 2.0, f"{n} grid points, all converged: {bool(np.all(env.converged))}")
+    rows = []
+    for label, wing, target in (("first build, new process", presets.duke(), None),
+                                ("after a parameter change", presets.duke().replace(k=0.6), 2.0)):
+        t = time.perf_counter()
+        env = start_build(wing, "unsteady", g, 2).result()
+        t = time.perf_counter() - t
+        rows.append((f"envelope {len(g.psi)}x{len(g.speeds)}x{g.n_modes}, {label}", t, None,
+                     target, f"{n} grid points, all converged: {bool(np.all(env.converged))}"))
+    return rows
 
 
 def cli_case(repeat=3):
@@ -212,7 +221,7 @@ def main(argv=None):
     rows = pk_rows(1 if args.quick else REPEAT)
     rows += [locus_case(presets.duke(math.radians(30))), fig7_case(5 if args.quick else 1)]
     try:
-        rows.append(envelope_case())
+        rows += envelope_cases()
     except ImportError as exc:                      # the core alone is installed
         print(f"   (envelope build skipped: {exc})")
     rows.append(cli_case())
@@ -230,10 +239,12 @@ def main(argv=None):
             r, met = (f"{base / ours:.2f}x >= 5x", base / ours >= 5) if base else ("-", False)
         elif target is not None:
             b, r, met = "-", f"<= {target:.2f} s", ours <= target
+        elif base is None:                       # no target: for information
+            b, r, met = "-", "-", None
         else:
             b = f"{base:.2f}" if base else "-"
             r, met = (f"{base / ours:.0f}x >= 1000x", base / ours >= 1000) if base else ("-", False)
-        print(f"   {case:56} {ours:9.3f} {b:>12} {r:>16}  {'yes' if met else 'NO':4} {acc}")
+        print(f"   {case:56} {ours:9.3f} {b:>12} {r:>16}  {'' if met is None else 'yes' if met else 'NO':4} {acc}")
     print_grid_table(title, t_ours, ladder)
     growth_table(args.quick)
 

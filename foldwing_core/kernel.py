@@ -25,8 +25,8 @@ import numpy as np
 
 from . import threads
 
-__all__ = ["available", "evaluate", "newton", "numpy_path", "rule", "sparse", "theodorsen",
-           "transfer"]
+__all__ = ["available", "evaluate", "loaded", "newton", "numpy_path", "rule", "sparse",
+           "theodorsen", "transfer", "warm"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -48,6 +48,26 @@ def available() -> bool:
     """True if the compiled kernel is in use (numba importable, not switched off
     by FOLDWING_KERNEL=numpy, not inside :func:`numpy_path`)."""
     return not _numpy_only and _compiled() is not None
+
+
+def warm() -> bool:
+    """Load the compiled kernel and every tracker rule now, by a tiny locus: a
+    process that forks workers afterwards (the node's solver server) hands them
+    all of it, where each would otherwise load it itself (~1 s).  Returns
+    :func:`available` (False: nothing to load)."""
+    if not available():
+        return False
+    from .loci import loci
+    from .presets import duke
+    loci(duke(), "unsteady", [0.0, 1.0], 2)
+    return True
+
+
+def loaded() -> bool:
+    """True if the compiled kernel and the tracker's rules are already in this
+    process (:func:`warm`): its first solver call loads nothing.  Loads nothing itself."""
+    return (not _numpy_only and _compiled.cache_info().currsize > 0
+            and _compiled() is not None and bool(_RULES))
 
 
 @contextlib.contextmanager

@@ -3,8 +3,9 @@
 The envelope itself (grid, data, interpolation, error bound, build, exact
 refinements) is the core's.  Here: where envelopes are cached
 (:func:`default_cache_dir`, :func:`load_cached`, :func:`save_cached`), how the
-node builds one (:func:`start_build`: spawned processes at a lowered priority,
-:func:`background`), and the node's reading of its ``wing`` parameter
+node builds one (:func:`start_build`: worker processes at a lowered priority,
+:func:`background`, forked from a server that has the compiled kernel loaded,
+:func:`solver_context`), and the node's reading of its ``wing`` parameter
 (:func:`load_wing`).  The worker process for the exact refinements is
 :mod:`foldwing_ros.worker`.  Nothing here imports rclpy: the replay tool uses it
 offline.
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import tempfile
 from typing import Callable, Optional
 
@@ -21,8 +23,9 @@ import numpy as np
 import foldwing_core
 from foldwing_core import Envelope, EnvelopeBuild, Grid, Wing, envelope_key, presets
 
-__all__ = ["background", "start_build", "build_envelope", "load_cached", "save_cached",
-           "default_cache_dir", "load_wing", "short"]
+__all__ = ["background", "solver_context", "start_solver_server", "start_build",
+           "build_envelope", "load_cached", "save_cached", "default_cache_dir", "load_wing",
+           "short"]
 
 
 def short(value, limit: int = 60) -> str:
@@ -67,6 +70,8 @@ def background(idle: bool) -> None:                    # pragma: no cover - in t
     idle process gets almost no CPU, so it is used only where an envelope already
     serves (the exact refinements, a rebuild); a first build runs at nice +10.
     """
+    # stopped by its parent, never by a terminal's Ctrl-C (solver_server.py)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # one BLAS thread: BLAS is loaded by now, so OPENBLAS_NUM_THREADS would be too late
     foldwing_core.threads.limit_process()
     if idle and hasattr(os, "SCHED_IDLE"):
@@ -81,14 +86,39 @@ def background(idle: bool) -> None:                    # pragma: no cover - in t
         pass
 
 
+def solver_context() -> str:
+    """The start method of the node's envelope workers: ``"forkserver"``, its
+    server preloading :mod:`foldwing_ros.solver_server`.  The server is a new
+    interpreter (safe beside DDS threads, like spawn) that loads the compiled
+    kernel once; each worker is forked from it with the kernel loaded, where a
+    spawned one spent ~1.1 s loading it (docs/performance.md, session 10).  The
+    server starts on first use (:func:`start_solver_server` starts it ahead)
+    and ends with this process."""
+    from multiprocessing import forkserver
+    forkserver.set_forkserver_preload([__package__ + ".solver_server"])
+    return "forkserver"
+
+
+def start_solver_server() -> None:
+    """Start the solver server now: it loads the kernel (~1 s of one core) while
+    this process goes on, and a first build finds it ready."""
+    from multiprocessing import forkserver
+    solver_context()
+    forkserver.ensure_running()
+
+
 def start_build(wing: Wing, aero: str, grid: Grid, workers: int = 2, idle: bool = False,
-                on_progress: Optional[Callable[[int, int], None]] = None) -> EnvelopeBuild:
+                on_progress: Optional[Callable[[int, int], None]] = None,
+                mp_context: Optional[str] = None) -> EnvelopeBuild:
     """The core's :class:`~foldwing_core.envelope.EnvelopeBuild` in ``workers``
-    spawned processes at a lowered priority (:func:`background`; ``idle``:
-    SCHED_IDLE).  Spawned, not forked, so it is safe to start from a process that
-    runs DDS threads; always in processes (also for one worker), so that the
-    build never takes the caller's own CPU time and :meth:`cancel` stops it."""
-    return EnvelopeBuild(wing, aero, grid, workers, in_process=False, mp_context="spawn",
+    processes at a lowered priority (:func:`background`; ``idle``: SCHED_IDLE),
+    forked from the solver server (:func:`solver_context`), or started by
+    ``mp_context`` ("spawn").  Never forked from this process, so it is safe to
+    start from one that runs DDS threads; always in processes (also for one
+    worker), so that the build never takes the caller's own CPU time and
+    :meth:`cancel` stops it."""
+    return EnvelopeBuild(wing, aero, grid, workers, in_process=False,
+                         mp_context=mp_context or solver_context(),
                          initializer=background, initargs=(idle,), on_progress=on_progress)
 
 

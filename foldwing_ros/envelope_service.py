@@ -1,5 +1,6 @@
 """The node's envelope service: each request's envelope loaded from the cache or built
-in spawned worker processes, on a thread, and handed over through a generation-tagged
+in worker processes (forked from the solver server, which the service starts at
+once), on a thread, and handed over through a generation-tagged
 mailbox (no rclpy).
 
 Each request has a generation (:meth:`MonitorLogic.request_envelope`) and the key of
@@ -18,7 +19,8 @@ from typing import Callable, Optional
 
 from foldwing_core import Envelope, EnvelopeBuild, Grid, envelope_key
 
-from .envelope import default_cache_dir, load_cached, load_wing, save_cached, start_build
+from .envelope import (default_cache_dir, load_cached, load_wing, save_cached, start_build,
+                       start_solver_server)
 from .logic import Mailbox, MonitorLogic
 
 __all__ = ["EnvelopeService", "envelope_label"]
@@ -41,8 +43,15 @@ class EnvelopeService:
         self.spec: Optional[dict] = None              # what the active envelope was built for
         self._mail = Mailbox()                        # gen, (env, info) from the builder
         self._build: Optional[EnvelopeBuild] = None   # the latest request's, while it runs
-        self._build_lock = threading.Lock()
+        self._build_lock = threading.Condition()
+        self._starting = 0                            # builds inside start_build now
         self._closing = False
+        try:
+            # now, so that its kernel is loaded by the time a build (the first one, or
+            # one after a parameter change) forks workers from it
+            start_solver_server()
+        except Exception as exc:                   # a build starts it, or reports why not
+            logger.warning(f"solver server not started: {exc}")
 
     def request(self, spec: str, aero: str, grid: Grid, cache_dir: str, use_cache: bool,
                 workers: int, reason: str) -> None:
@@ -117,12 +126,26 @@ class EnvelopeService:
                     self.changed()
 
     def _build_one(self, gen, wing, aero, grid, workers, serving) -> Optional[Envelope]:
-        build = start_build(wing, aero, grid, workers, idle=serving)
         with self._build_lock:
-            if not self._current(gen):
-                build.cancel()
-                return None
-            self._build = build
+            self._starting += 1
+        build = None
+        try:
+            # returns once its workers are forked: after the solver server's
+            # start-up, if this is the first build (close() waits for it)
+            build = start_build(wing, aero, grid, workers, idle=serving)
+        finally:
+            # registered (or cancelled) under the same lock as the count, so that
+            # close() finds it either running in self._build or already cancelled
+            with self._build_lock:
+                self._starting -= 1
+                self._build_lock.notify_all()
+                if build is not None and self._current(gen):
+                    self._build = build
+                elif build is not None:
+                    build.cancel()
+                    build = None
+        if build is None:
+            return None
         try:
             return build.result()
         finally:
@@ -151,9 +174,12 @@ class EnvelopeService:
         return env, info
 
     def close(self) -> None:
-        """Cancel the running build; later results are dropped."""
+        """Cancel the running build; later results are dropped.  A build still
+        starting its workers is waited for (at most 10 s) and then cancelled: a
+        worker forked after this process had gone would fail to start, loudly."""
         self._closing = True
         with self._build_lock:
+            self._build_lock.wait_for(lambda: self._starting == 0, timeout=10.0)
             build, self._build = self._build, None
         if build is not None:
             build.cancel()

@@ -425,7 +425,9 @@ def _build_envelope(wing, aero: str, grid, workers: int):
         handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         try:
-            build = start_build(wing, aero, grid, workers)
+            # spawned: a one-shot replay gains nothing from the node's solver server,
+            # and its workers are then its own children, whose SIGINT is handled here
+            build = start_build(wing, aero, grid, workers, mp_context="spawn")
         finally:
             if main:
                 signal.signal(signal.SIGINT, handler)

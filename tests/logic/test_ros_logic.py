@@ -591,3 +591,20 @@ sys.exit(pytest.main([{__file__!r}, "-q", "-p", "no:cacheprovider", "--basetemp"
     r = subprocess.run([sys.executable, "-c", code.split("import pytest")[0] +
                         "import foldwing_ros.monitor"], capture_output=True, text=True, timeout=120)
     assert r.returncode != 0 and "is hidden for this test" in r.stderr
+
+
+def test_envelope_workers_fork_from_a_warm_solver_server():
+    """The node's envelope workers (foldwing_ros.envelope.solver_context) are
+    forked from a server that loaded the compiled kernel and the tracker's rules
+    (kernel.warm) before the worker existed, and that ignores SIGINT for them: a
+    parameter change's build does not load the kernel again in each worker."""
+    import signal
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing as mp
+    from foldwing_core import kernel
+    if not kernel.available():
+        pytest.skip("no compiled kernel here: nothing to preload")
+    service.start_solver_server()
+    with ProcessPoolExecutor(1, mp_context=mp.get_context(service.solver_context())) as pool:
+        assert pool.submit(kernel.loaded).result(timeout=60) is True
+        assert pool.submit(signal.getsignal, signal.SIGINT).result(timeout=60) == signal.SIG_IGN
