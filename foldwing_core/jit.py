@@ -630,12 +630,12 @@ def newton(G, factor, eta0, tol, maxiter, atol, squared, floor,
     capped = np.zeros(n, np.bool_)       # the last step was cut to |η|/2
     active = np.arange(n)
     na = n
-    f = np.empty(3 * n, np.complex128)
-    Ds = np.empty((3 * n, 12, 12), np.complex128)
-    Ss = np.empty((3 * n, 24, 12), np.complex128)
+    f = np.empty(2 * n, np.complex128)
+    Ds = np.empty((2 * n, 12, 12), np.complex128)
+    Ss = np.empty((2 * n, 24, 12), np.complex128)
     for it in range(1, maxiter + 1):
         m = na
-        pts = np.empty(3 * m, np.complex128)
+        pts = np.empty(2 * m, np.complex128)
         h = np.empty(m)
         scale = np.empty(m)
         for j in range(m):
@@ -644,10 +644,9 @@ def newton(G, factor, eta0, tol, maxiter, atol, squared, floor,
             h[j] = 1e-7 * scale[j]
             pts[j] = e
             pts[m + j] = e + h[j]
-            pts[2 * m + j] = e - h[j]
         if squared:
             pts = np.sqrt(pts)
-        theo = np.zeros(3 * m, np.complex128)
+        theo = np.zeros(2 * m, np.complex128)
         if factor > 0:                   # the unsteady model: D(ηc/2U)
             theodorsen_fill(pts, factor, theo)
         fill(G, theo, pts, rows, cols, vals, l1, l2, gap_min, f, Ds, Ss)
@@ -657,7 +656,7 @@ def newton(G, factor, eta0, tol, maxiter, atol, squared, floor,
             k = active[j]
             ref = f[j].real
             F0 = np.exp(f[j] - ref)
-            dF = (np.exp(f[m + j] - ref) - np.exp(f[2 * m + j] - ref)) / (2 * h[j])
+            dF = (np.exp(f[m + j] - ref) - F0) / h[j]
             # F' = 0 (F flat to round-off, or both points underflowed) is a bad
             # step, as numpy's inf/nan is; numba raises on a complex 0 division
             bad = dF == 0 or not _finite(dF)

@@ -133,13 +133,13 @@ def newton(wing: Wing, aero: str, U: float, eta0, tol: float = TOL, maxiter: int
         m = e.size
         scale = np.maximum(np.abs(e), floor)
         h = 1e-7 * scale
-        pts = np.concatenate([e, e + h, e - h])
+        pts = np.concatenate([e, e + h])
         if squared:
             pts = np.sqrt(pts)
         f, D, S = characteristic_and_basis(wing, aero, pts, U)
-        f = f.reshape(3, -1)
-        F0, Fp, Fm = np.exp(f - f[0].real)
-        dF = (Fp - Fm) / (2 * h)
+        f = f.reshape(2, -1)
+        F0, Fp = np.exp(f - f[0].real)
+        dF = (Fp - F0) / h
         with np.errstate(all="ignore"):
             step = -F0 / dF
             bad = ~(np.isfinite(step) & np.isfinite(dF))    # F0 or F' not finite, or F' = 0
@@ -203,9 +203,12 @@ def refine_many(wing: Wing, aero: str, U: float, eta0, tol: float = TOL,
     to spare): that saves the last, confirming iteration.  Not near a multiple
     root (once a step was doubled, below), where that rate means nothing.
 
-    F' comes from a central difference of F with step 1e-7|η|: F is analytic,
-    so its truncation error (~1e-14 relative) only slows the last iteration, it
-    cannot move the root.  Steps are capped at |η|/2 so one bad derivative
+    F' comes from a forward difference of F with step h = 1e-7|η|, two
+    evaluations per iteration (a central one took three): F is analytic, so
+    the difference's error (~h|F''/2F'| ~ 1e-7 relative, where round-off in F
+    already costs a central difference ~1e-8) only slows the iteration a
+    little, it cannot move the root.  (Measured: the same iteration counts
+    over the benchmark loci, bench_domain unchanged; docs/performance.md.)  Steps are capped at |η|/2 so one bad derivative
     cannot throw the iterate across the η-plane (or onto the branch cut).
     At a double root (the steady model's coalescence) Newton is linear with
     ratio 1/2; doubling the step once the ratio is seen restores speed.
