@@ -469,11 +469,8 @@ def theodorsen(z):
 
 
 #: Padé(13) coefficients and its θ13 (Higham 2005, scipy's expm): ‖A‖₁ ≤ θ13
-#: gives expm to unit round-off
-_B13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
-        129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
-        40840800.0, 960960.0, 16380.0, 182.0, 1.0)
-THETA13 = 5.371920351148152
+#: gives expm to unit round-off; one source with the numpy path's expm
+from .spatial import PADE13 as _B13, THETA13  # noqa: E402
 
 
 @njit

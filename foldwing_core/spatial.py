@@ -17,7 +17,6 @@ import math
 
 import numpy as np
 
-from . import threads
 from .aero import check_model, load_coefficients, load_polynomials, theodorsen
 from .params import Wing
 
@@ -243,8 +242,47 @@ def state_matrix(g1, g2, g3, g4):
 
 def transfer(K, y: float):
     """Transfer matrix expm(K* y*) (N, 6, 6): state at y* from state at 0."""
-    # only the numpy path's fallback needs it: not at import
-    return threads.load("scipy.linalg").expm(K * y)
+    return expm(K * y)
+
+
+#: Padé(13) of expm (Higham 2005, as scipy's expm at its largest degree): the
+#: coefficients b_0..b_13, and the 1-norm up to which it needs no scaling
+PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
+          129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
+          40840800.0, 960960.0, 16380.0, 182.0, 1.0)
+THETA13 = 5.371920351148152
+
+
+def expm(A) -> np.ndarray:
+    """expm of each matrix of ``A`` (N, n, n): scaling and squaring with Padé(13),
+    the steps of the compiled :func:`foldwing_core.jit.expm`, batched in numpy.
+    Not scipy's: scipy.linalg costs ~0.3 s to import (a third of a CLI run), for
+    the fallback's few confluent points.  A matrix that is not finite gives nan."""
+    A = np.asarray(A, dtype=complex)
+    n = A.shape[-1]
+    out = np.full(A.shape, complex("nan"))
+    ok = np.isfinite(A).all(axis=(-2, -1))
+    if not ok.any():
+        return out
+    X = A[ok]
+    norm = np.abs(X).sum(axis=-2).max(axis=-1)            # ‖A‖₁ of each
+    with np.errstate(divide="ignore"):
+        s = np.where(norm > THETA13, np.ceil(np.log2(norm / THETA13)), 0.0).astype(int)
+    X = X * (0.5 ** s)[:, None, None]
+    b, eye = PADE13, np.eye(n)
+    X2 = X @ X
+    X4 = X2 @ X2
+    X6 = X4 @ X2
+    U = X @ (X6 @ (b[13] * X6 + b[11] * X4 + b[9] * X2)
+             + b[7] * X6 + b[5] * X4 + b[3] * X2 + b[1] * eye)
+    V = (X6 @ (b[12] * X6 + b[10] * X4 + b[8] * X2)
+         + b[6] * X6 + b[4] * X4 + b[2] * X2 + b[0] * eye)
+    R = np.linalg.solve(V - U, V + U)
+    for k in range(int(s.max())):
+        sq = s > k                        # each squared back as often as it was scaled
+        R[sq] = R[sq] @ R[sq]
+    out[ok] = R
+    return out
 
 
 #: the series of c_4 and c_5, rows j = 0..8: 1/(2j+4)!, 1/(2j+5)!

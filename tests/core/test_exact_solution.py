@@ -207,6 +207,48 @@ def test_static_transfer_is_expm_of_the_state_matrix():
         assert (err < 1e-15 * np.maximum(1.0, np.abs(K).sum(axis=1).max(axis=1))).all()
 
 
+def test_numpy_expm_is_scipys():
+    """spatial.expm (batched Padé(13), the numpy path's transfer matrices, which
+    no longer import scipy.linalg) against scipy's expm on random complex 6×6
+    matrices with ‖A‖₁ from ~0.07 to ~400 (no scaling up to θ13 = 5.37, up to 7
+    squarings beyond): to 1e-15·max(1, ‖A‖₁) of the largest entry, the
+    round-off of scaling and squaring (seen: ≤ 2.5e-16·‖A‖₁).  A matrix that is
+    not finite gives nan (and leaves the others alone); the zero matrix, I to 1 ulp."""
+    from scipy.linalg import expm
+    from foldwing_core.spatial import expm as np_expm
+    rng = np.random.default_rng(7)
+    A = (rng.normal(size=(600, 6, 6)) + 1j * rng.normal(size=(600, 6, 6))) * np.repeat(
+        10 ** np.linspace(-2, 1.5, 6), 100)[:, None, None]
+    norm = np.abs(A).sum(axis=1).max(axis=1)
+    assert norm.min() < 0.5 and norm.max() > 300
+    E, R = np_expm(A), expm(A)
+    err = np.abs(E - R).max(axis=(1, 2)) / np.abs(R).max(axis=(1, 2))
+    assert (err < 1e-15 * np.maximum(1.0, norm)).all(), err.max()
+    A[3, 2, 1] = np.nan
+    E2 = np_expm(A[:5])
+    assert np.isnan(E2[3]).all() and np.array_equal(E2[[0, 1, 2, 4]], E[[0, 1, 2, 4]])
+    assert np.abs(np_expm(np.zeros((2, 6, 6))) - np.eye(6)).max() <= 2.3e-16
+
+
+def test_numpy_path_imports_no_scipy_linalg():
+    """The numpy path (the CLI's one-case commands, kernel.numpy_path) runs a
+    flutter search whose still-air scan meets confluent points (the transfer
+    matrix fallback) without importing scipy.linalg (~0.3 s of a CLI run)."""
+    import subprocess
+    import sys
+    code = ("import sys, math\n"
+            "from foldwing_core import kernel, flutter, presets, spatial\n"
+            "calls = []\n"
+            "f = spatial.transfer\n"
+            "spatial.transfer = lambda *a: calls.append(1) or f(*a)\n"
+            "with kernel.numpy_path():\n"
+            "    r = flutter(presets.duke(math.radians(30)), 'unsteady', u_max=30.0, n_modes=3)\n"
+            "print(r.kind, len(calls) > 0, 'scipy.linalg' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    assert out == ["flutter", "True", "False"], out
+
+
 def test_static_characteristic_is_the_transfer_matrix_at_eta_zero():
     """log F(0; U) from the closed form against characteristic_tm at η = 0 (the
     form it replaces in the divergence search) on the presets and random
