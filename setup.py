@@ -49,7 +49,7 @@ setup(
     entry_points={
         "console_scripts": [
             "foldwing = foldwing_core.cli:main",
-            "monitor = foldwing_ros.monitor:main",
+            "monitor = foldwing_ros:monitor_main",
             "sim_controller = foldwing_ros.sim_controller:main",
         ],
         # sub-commands of the `foldwing` CLI that live here, not in the core

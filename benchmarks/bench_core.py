@@ -91,26 +91,41 @@ def fig7_case(step):
             f"{found}/{n} found, all converged: {ok}, U to 1e-6")
 
 
+#: the node's two builds, in a process of their own whose main module is light
+#: as the node's console script is (a worker re-imports its parent's main
+#: module: this script's would import pk_baseline and scipy in each)
+ENVELOPE_BUILDS = """
+import time
+from foldwing_core import Grid, presets
+from foldwing_ros.envelope import start_build
+for wing in (presets.duke(), presets.duke().replace(k=0.6)):
+    t = time.perf_counter()
+    env = start_build(wing, "unsteady", Grid(), 2).result()
+    print(time.perf_counter() - t, bool(env.converged.all()))
+"""
+
+
 def envelope_cases():
     """The node's default envelope (46 fold angles x 121 speeds x 6 modes,
-    unsteady, 2 workers), as the node builds it (foldwing_ros.envelope.start_build):
-    the first build of a new process, which starts the solver server (it loads
-    the kernel, then forks the workers), then a parameter change (the hinge
-    stiffness: a new envelope, nothing cached), whose workers fork from the warm
-    server.  The target is the second: "a parameter change is served exactly
-    within a couple of seconds"."""
+    unsteady, 2 workers), built as the node builds it
+    (foldwing_ros.envelope.start_build) in a new process: its first build,
+    which starts the solver server (it loads the kernel, then forks the
+    workers), then a parameter change (the hinge stiffness: a new envelope,
+    nothing cached), whose workers fork from the warm server.  The target is
+    the second: "a parameter change is served exactly within a couple of
+    seconds"."""
     from foldwing_core import Grid
-    from foldwing_ros.envelope import start_build
     g = Grid()
     n = len(g.psi) * len(g.speeds)
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", ENVELOPE_BUILDS], env=env, capture_output=True,
+                         text=True, check=True).stdout.split("\n")
     rows = []
-    for label, wing, target in (("first build, new process", presets.duke(), None),
-                                ("after a parameter change", presets.duke().replace(k=0.6), 2.0)):
-        t = time.perf_counter()
-        env = start_build(wing, "unsteady", g, 2).result()
-        t = time.perf_counter() - t
-        rows.append((f"envelope {len(g.psi)}x{len(g.speeds)}x{g.n_modes}, {label}", t, None,
-                     target, f"{n} grid points, all converged: {bool(np.all(env.converged))}"))
+    for line, label, target in zip(out, ("first build, new process", "after a parameter change"),
+                                   (None, 2.0)):
+        t, ok = line.split()
+        rows.append((f"envelope {len(g.psi)}x{len(g.speeds)}x{g.n_modes}, {label}", float(t),
+                     None, target, f"{n} grid points, all converged: {ok}"))
     return rows
 
 

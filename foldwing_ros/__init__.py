@@ -9,3 +9,14 @@ import sys as _sys
 if "--multiprocessing-fork" in getattr(_sys, "orig_argv", ()) and _os.environ.get("FOLDWING_NODE_CHILD") == "1":
     import signal as _signal
     _signal.signal(_signal.SIGINT, _signal.SIG_IGN)
+
+
+def monitor_main(argv=None) -> int:
+    """``ros2 run foldwing_ros monitor``: :func:`foldwing_ros.runner.main`, imported
+    only when called.  The console script imports its entry at the top, and a
+    worker process of the node (forked from the solver server, or spawned)
+    re-imports that script as its main module: from here it costs nothing, from
+    ``foldwing_ros.monitor`` it imported rclpy and the node in every worker
+    (0.15-0.25 s each, at the start of each envelope build)."""
+    from .runner import main
+    return main(argv)
