@@ -190,6 +190,10 @@ def static_characteristic(wing: Wing, U) -> np.ndarray:
     eta = np.zeros(U.shape, complex)
     g1, _, g3, _ = spatial.gammas_direct(wing, "steady", eta, U)   # γ2 = γ4 = 0 at η = 0
     L = wing.span
+    if kernel.available():           # the same steps per speed, compiled
+        g1, g3 = np.broadcast_arrays(g1, g3)
+        return kernel.static(g1.ravel(), g3.ravel(), sparse_functionals(wing), wing.l1 / L,
+                             wing.l2 / L).reshape(U.shape)
     T = spatial.static_transfer(g1, g3, [wing.l1 / L, wing.l2 / L])
     return _transfer_log_f(wing, eta, T[:, 0], T[:, 1])
 

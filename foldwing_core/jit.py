@@ -699,3 +699,85 @@ def newton(G, factor, eta0, tol, maxiter, atol, squared, floor,
     for j in range(na):
         last[active[j]] = abs(step_prev[active[j]])
     return eta, conv, iters, last, D_last, S_last
+
+
+# --------------------------------------------------------------------------- F(0; U)
+# boundary.static_characteristic per speed: the transfer matrices at η = 0 in
+# closed form (spatial.static_transfer, model.md §4.5), the same steps per
+# point.  The divergence scan (121 speeds) and its Brent refinement, in every
+# flutter() call, cost ~1.5-3 ms in numpy, ~0.3 ms here.
+from .spatial import STUMPFF45 as _S45, INV_FACT as _IF  # noqa: E402
+
+
+@njit
+def stumpff(x, c):
+    """c[k] = c_k(x), k = 0..5 (spatial._stumpff at one point)."""
+    if abs(x) <= 1.0:
+        c4 = _S45[8, 0] + 0j
+        c5 = _S45[8, 1] + 0j
+        for j in range(7, -1, -1):
+            c4 = c4 * x + _S45[j, 0]
+            c5 = c5 * x + _S45[j, 1]
+        c[4] = c4
+        c[5] = c5
+        c[2] = _IF[2] + x * c4
+        c[3] = _IF[3] + x * c5
+        c[0] = 1.0 + x * c[2]
+        c[1] = 1.0 + x * c[3]
+    else:
+        r = np.sqrt(x)
+        c[0] = np.cosh(r)
+        c[1] = np.sinh(r) / r
+        for k in range(4):
+            c[k + 2] = (c[k] - _IF[k]) / x
+
+
+@njit
+def static_point(g1, g3, l1, l2, rows, cols, vals, S, D, c):
+    """log F(0; U) from γ1, γ3 at η = 0 (γ2 = γ4 = 0): each segment's basis is
+    its initial state (identity) and T·s(0) at its far end, T in closed form."""
+    S[:, :] = 0
+    for seg in range(2):
+        y = l1 if seg == 0 else l2
+        stumpff(g3 * y * y, c)
+        r0 = 12 * seg                    # IN0 / OUT0; its far end 6 rows on
+        c0 = 6 * seg
+        for i in range(6):
+            S[r0 + i, c0 + i] = 1.0
+        T = S[r0 + 6:r0 + 12, c0:c0 + 6]
+        fact = 1.0
+        for d in range(4):               # the bending chain y^d/d!
+            for i in range(4 - d):
+                T[i, i + d] = y ** d * (1.0 / fact)
+            fact *= d + 1
+        yc0 = c[0]
+        yc1 = y * c[1]
+        T[4, 4] = yc0
+        T[5, 5] = yc0
+        T[4, 5] = yc1
+        T[5, 4] = g3 * yc1
+        for i in range(4):
+            T[i, 4] = -g1 * (y ** (4 - i) * c[4 - i])
+            T[i, 5] = -g1 * (y ** (5 - i) * c[5 - i])
+    functionals(S, 0j, rows, cols, vals, D)
+    logabs, ph, ok = lu_log_det(D)
+    if not ok:                           # an exact root: log F = -inf, as numpy's
+        return complex(-np.inf, 0.0)
+    return logabs + np.log(ph)
+
+
+_STATIC = ("complex128[::1](complex128[::1], complex128[::1], float64, float64,"
+           " int64[::1], int64[::1], float64[::1])")
+
+
+@numba.njit(_STATIC, cache=True, nogil=True, error_model="numpy")
+def static(g1, g3, l1, l2, rows, cols, vals):
+    """log F(0; U) at each speed, from γ1 and γ3 there (elementwise: one speed
+    alone gets the bits it gets within an array)."""
+    out = np.empty(g1.size, np.complex128)
+    S = np.empty((24, 12), np.complex128)
+    D = np.empty((12, 12), np.complex128)
+    c = np.empty(6, np.complex128)
+    for m in range(g1.size):
+        out[m] = static_point(g1[m], g3[m], l1, l2, rows, cols, vals, S, D, c)
+    return out

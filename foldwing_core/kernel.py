@@ -26,7 +26,7 @@ import numpy as np
 from . import threads
 
 __all__ = ["available", "evaluate", "loaded", "newton", "numpy_path", "rule", "sparse",
-           "theodorsen", "transfer", "warm"]
+           "static", "theodorsen", "transfer", "warm"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -126,6 +126,16 @@ def evaluate(G, factor, eta, R_sparse, l1, l2, gap_min, fallback=False, basis=Tr
                              _exact(eta, np.complex128), rows, cols, vals,
                              float(l1), float(l2), float(gap_min), bool(fallback),
                              bool(basis))
+
+
+def static(g1, g3, R_sparse, l1, l2) -> np.ndarray:
+    """log F(0; U) at each speed from γ1 and γ3 there (1-D complex; γ2 = γ4 = 0
+    at η = 0): :func:`foldwing_core.boundary.static_characteristic` compiled,
+    the closed-form transfer matrices per speed; ``R_sparse``, ``l1``, ``l2``
+    as for :func:`evaluate`."""
+    rows, cols, vals = R_sparse
+    return _compiled().static(_exact(g1, np.complex128), _exact(g3, np.complex128),
+                              float(l1), float(l2), rows, cols, vals)
 
 
 def theodorsen(z) -> np.ndarray:

@@ -285,9 +285,10 @@ def expm(A) -> np.ndarray:
     return out
 
 
-#: the series of c_4 and c_5, rows j = 0..8: 1/(2j+4)!, 1/(2j+5)!
-_STUMPFF45 = np.array([[1.0 / math.factorial(2 * j + k) for k in (4, 5)] for j in range(9)])
-_INV_FACT = np.array([1.0 / math.factorial(k) for k in range(4)])
+#: the series of c_4 and c_5, rows j = 0..8: 1/(2j+4)!, 1/(2j+5)!; 1/k!, k < 4
+#: (shared with the compiled F(0; U), jit.stumpff)
+STUMPFF45 = np.array([[1.0 / math.factorial(2 * j + k) for k in (4, 5)] for j in range(9)])
+INV_FACT = np.array([1.0 / math.factorial(k) for k in range(4)])
 #: the bending chain of expm: y^(j-i)/(j-i)! = y^_CHAIN_POW[i, j] · _CHAIN[i, j]
 _CHAIN_POW = np.subtract.outer(np.arange(4), np.arange(4)).T.clip(0)
 _CHAIN = np.triu(1.0 / np.vectorize(math.factorial)(_CHAIN_POW))
@@ -304,11 +305,11 @@ def _stumpff(x):
     small = np.abs(x) <= 1.0
     xs = np.where(small, x, 0.0)[:, None]
     c = np.empty((x.size, 6), dtype=complex)
-    c45 = _STUMPFF45[-1] + 0j * xs
-    for coef in _STUMPFF45[-2::-1]:      # Horner, elementwise: the same bits for any N
+    c45 = STUMPFF45[-1] + 0j * xs
+    for coef in STUMPFF45[-2::-1]:      # Horner, elementwise: the same bits for any N
         c45 = c45 * xs + coef
     c[:, 4:] = c45
-    c[:, 2:4] = _INV_FACT[2:] + xs * c45
+    c[:, 2:4] = INV_FACT[2:] + xs * c45
     c[:, 0:2] = 1.0 + xs * c[:, 2:4]
     if not small.all():
         xl = x[~small]
@@ -316,7 +317,7 @@ def _stumpff(x):
         big = np.empty((xl.size, 6), dtype=complex)
         big[:, 0], big[:, 1] = np.cosh(r), np.sinh(r) / r
         for k in range(4):
-            big[:, k + 2] = (big[:, k] - _INV_FACT[k]) / xl
+            big[:, k + 2] = (big[:, k] - INV_FACT[k]) / xl
         c[~small] = big
     return c
 

@@ -293,7 +293,6 @@ def test_compiled_newton_survives_a_flat_characteristic():
     unconverged, finite (the iteration counts differ since the fallback is
     compiled too: F is flat to ~1e-11 here, its last bits decide the path)."""
     from foldwing_core import solve
-    from helpers import random_wings
     wing = random_wings(7, 2)[1].replace(psi=math.radians(45))
     U = float.fromhex("0x1.2de62ddd7e7b5p+6")
     eta0 = np.array([complex(-float.fromhex("0x1.96117fa062d00p-6"),
@@ -369,3 +368,26 @@ def test_compiled_theodorsen_matches_scipys_bessel_functions():
     assert abs(got[2] - (0.5 + 0.125 / edge[2])) < 1e-16
     assert got[3] == kernel.theodorsen(np.array([3 + 4j]))[0].conjugate()
     assert abs(got[4] / theodorsen(edge[4:])[0] - 1) < 2e-15      # the cut, from above
+
+
+def test_compiled_static_characteristic_matches_the_numpy_one():
+    """F(0; U) compiled (jit.static: the closed-form transfer matrices per speed)
+    against the numpy path's static_characteristic on the presets and random
+    wings, 0…400 m/s: to 1e-12 (seen 9e-14), the same sign of cos Im log F (what
+    the divergence scan reads) at every speed, one speed alone the bits it gets
+    within the array; and the divergence speeds of both paths to 1e-12."""
+    from foldwing_core.boundary import static_characteristic
+    from foldwing_core.flutter import divergence_speed
+    us = np.linspace(0.0, 400.0, 81)
+    for wing in [presets.goland(), presets.duke(0.0), presets.duke(1.2),
+                 presets.duke(math.pi / 2), *random_wings(3, 4)]:
+        a = static_characteristic(wing, us)
+        with kernel.numpy_path():
+            b = static_characteristic(wing, us)
+            U_b = divergence_speed(wing, 400.0)
+        assert np.abs(np.expm1(a - b)).max() < 1e-12
+        assert np.array_equal(np.sign(np.cos(a.imag)), np.sign(np.cos(b.imag)))
+        assert np.array_equal(np.array([static_characteristic(wing, u)[0] for u in us[::8]]),
+                              a[::8])
+        U_a = divergence_speed(wing, 400.0)
+        assert (math.isnan(U_a) and math.isnan(U_b)) or abs(U_a / U_b - 1) < 1e-12
