@@ -24,13 +24,17 @@ from foldwing_core import presets, threads
 def blas():
     return sorted({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
 
+from foldwing_core import kernel
+
 seen = []
-_slogdet = np.linalg.slogdet
-def spy(*a, **k):              # the solver's hot call: what BLAS does it run with?
-    if len(seen) < 3:
-        seen.append(blas())
-    return _slogdet(*a, **k)
-np.linalg.slogdet = spy
+def spying(f):                 # the solver's hot calls: what BLAS do they run with?
+    def spy(*a, **k):
+        if len(seen) < 3:
+            seen.append(blas())
+        return f(*a, **k)
+    return spy
+np.linalg.slogdet = spying(np.linalg.slogdet)      # the numpy path's (and the fallback's)
+kernel.newton = spying(kernel.newton)              # the compiled kernel's Newton
 """
 
 
@@ -87,11 +91,12 @@ def test_flutter_boundary_workers_have_one_blas_thread(tmp_path):
     """The pool's workers (fork here): every hot call in them runs with one thread."""
     log = tmp_path / "workers.log"
     r = run(f"""
+        _newton = kernel.newton
         def spy_log(*a, **k):
             with open({str(log)!r}, "a") as f:
                 f.write(json.dumps([os.getpid(), blas()]) + "\\n")
-            return _slogdet(*a, **k)
-        np.linalg.slogdet = spy_log
+            return _newton(*a, **k)
+        kernel.newton = spy_log
         fc.flutter_boundary(presets.duke(), "steady", [0.2, 0.4, 0.6], u_max=10.0, du=1.0,
                             processes=2)
         rows = [json.loads(x) for x in open({str(log)!r})]
