@@ -294,7 +294,7 @@ def _uniform_cantilever_guess(wing: Wing, n: int) -> float:
 def still_air_roots(wing: Wing, aero: str, n: int) -> np.ndarray:
     """The first ``n`` still-air (U = 0) frequencies ω (rad/s) of the model.
 
-    A sign-change scan of F(iω) (1.7 % spacing above 1e-3·ω_max) finds the
+    A sign-change scan of F(iω) (1.6 % spacing above 2e-3·ω_max) finds the
     roots; it cannot see two roots inside one scan interval, nor roots below
     its start, so the argument principle counts the roots in a box around the
     axis down to 1e-6·ω_max, and if the counts differ the box search (which
@@ -310,8 +310,11 @@ def _still_air(wing: Wing, aero: AeroModel, n: int) -> np.ndarray:
     for _ in range(12):
         # 400 points: over 434 still-air problems (7 wings, ψ every 3°, 6 modes) the
         # same roots as 800 (to 2e-14), 10 close pairs left to the box search
-        # instead of 1, in half the time (2.2 against 4.3 s)
-        w = imaginary_axis_roots(wing, aero, omega_max, n_scan=400, omega_min=1e-3 * omega_max)
+        # instead of 1, in half the time (2.2 against 4.3 s).  From 2e-3·ω_max:
+        # below it the exponential basis is confluent at U = 0 (29 of the duke
+        # wing's points fell back to the transfer matrix, 21 µs each); a root
+        # down there is not lost, the count below sends it to the box search
+        w = imaginary_axis_roots(wing, aero, omega_max, n_scan=400, omega_min=2e-3 * omega_max)
         lo = 1e-6 * omega_max
         hi = 0.5 * (w[n - 1] + (w[n] if len(w) > n else omega_max)) if len(w) >= n else omega_max
         # still air is conservative: every root is on the imaginary axis, so a

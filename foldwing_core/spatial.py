@@ -48,10 +48,40 @@ def gammas(wing: Wing, aero: str, eta, U: float):
     return tuple(g.reshape((4,) + eta.shape))
 
 
-@functools.lru_cache(maxsize=64)
 def gamma_polynomials(wing: Wing, aero, U: float) -> np.ndarray:
     """G (4, 5): γ_i = G[i] @ [1, η, η², D, Dη] (Eq. M19 with the loads of aero.py).
-    Cached: a continuation step evaluates F a few times at one speed."""
+
+    Each entry of G is a monomial in U∞ for the built-in models (a load ∝ 1, U∞
+    or U∞²): G is G(1)·U^d entrywise, from the degrees d found once per wing and
+    model (:func:`_gamma_monomials`), ~2 µs where the loads' formulas took ~20 µs
+    at each new speed, i.e. at each continuation step.  A model whose entries
+    are not monomials gets :func:`_gamma_at` itself."""
+    mono = _gamma_monomials(wing, aero)
+    if mono is None:
+        return _gamma_at(wing, aero, U)
+    G1, deg = mono
+    G = G1 * np.array([1.0, U, U * U])[deg]
+    G.flags.writeable = False
+    return G
+
+
+@functools.lru_cache(maxsize=64)
+def _gamma_monomials(wing: Wing, aero):
+    """(G at U∞ = 1, the degree 0, 1 or 2 in U∞ of each entry), or None if an
+    entry is not a monomial.  Doubling U∞ multiplies a monomial's every factor
+    of U∞ by 2 exactly, so G(2)/G(1) is exactly 1, 2 or 4 for it."""
+    G1, G2 = _gamma_at(wing, aero, 1.0), _gamma_at(wing, aero, 2.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(G1 != 0, G2 / G1, 1.0)
+    deg = np.select([ratio == 1.0, ratio == 2.0, ratio == 4.0], [0, 1, 2], -1)
+    if (deg < 0).any() or ((G1 == 0) & (G2 != 0)).any():
+        return None
+    return G1, deg
+
+
+@functools.lru_cache(maxsize=64)
+def _gamma_at(wing: Wing, aero, U: float) -> np.ndarray:
+    """G at one U∞ from the load polynomials of aero.py, term by term."""
     P = load_polynomials(aero, U, wing.c, wing.a, wing.rho_inf)
     L2 = wing.span ** 2
     G = np.empty((4, 5))
