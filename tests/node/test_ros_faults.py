@@ -8,6 +8,7 @@ come from another process (foldwing_ros.testing.burst) for the same reason."""
 import json
 import math
 import os
+import re
 import random
 import shutil
 import subprocess
@@ -163,12 +164,13 @@ def test_stale_while_envelope_builds_then_ok(setup):
     probe = s["probe"]
     probe.clear()
     probe.forget("envelope")                      # latched by the last monitor
-    # a finer grid on one worker than the other tests: a build of several seconds (4.5 s
-    # here; 7.5° took 2.1 s, and DDS discovery of the new node can take 1-2 s of that),
-    # so the window is there even when discovery is slow
+    # a finer grid on one worker than the other tests: a build of several seconds (~7 s
+    # at 1°; 3° took 4.5 s before the workers forked warm and 2.3 s since, and DDS
+    # discovery of the new node can take 1-2 s of that, which a clean clone's CI run
+    # showed), so the window is there even when discovery is slow
     log = s["base"] / "monitor_build.log"
     mon = start_monitor(_params(s, **{"envelope.use_cache": False, "envelope.workers": 1,
-                                      "envelope.fold_step_deg": 3.0, "log_period": 0.2}),
+                                      "envelope.fold_step_deg": 1.0, "log_period": 0.2}),
                         s["env"], str(log))
     try:
         probe.feed(PSI, 10.0)
@@ -473,7 +475,8 @@ def test_ctrl_c_is_silent(setup, when):
     s = setup
     probe = s["probe"]
     log = s["base"] / f"monitor_ctrl_c_{when}.log"
-    extra = ({"envelope.use_cache": False, "envelope.workers": 2, "envelope.fold_step_deg": 3.0}
+    # 1°: a build of ~3.5 s on 2 workers, still under way 1.5 s after it began
+    extra = ({"envelope.use_cache": False, "envelope.workers": 2, "envelope.fold_step_deg": 1.0}
              if when == "during_build" else {})
     probe.clear()
     probe.forget("envelope")
@@ -485,6 +488,8 @@ def test_ctrl_c_is_silent(setup, when):
                 time.sleep(0.05)
             time.sleep(1.5)                 # the workers are up and computing
             assert mon.poll() is None and len(children(mon.pid)) >= 2
+            assert not re.search(r"envelope [0-9a-f]{12} ready \(", log.read_text()), \
+                "the build ended before the Ctrl-C"
         else:
             _wait_ready(probe, mon)
             probe.feed(PSI, 12.0)

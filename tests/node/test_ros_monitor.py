@@ -318,7 +318,9 @@ def test_envelope_change_keeps_old_one_serving(node, probe):
     old_key = probe.check()[1]["envelope"]
     (ok, reason), = probe.set_parameters({"envelope.u_max": 41.0})
     assert ok, reason
-    time.sleep(0.2)
+    # the request is taken in the parameter callback; the rebuild (7 fold angles on
+    # one worker forked warm from the solver server) takes ~0.4 s: ask at once
+    time.sleep(0.02)
     ok, chk = probe.check()
     assert not ok and chk["level"] == "WARN" and chk["warning"]
     assert "envelope rebuilding" in chk["reason"] and "serving the previous one" in chk["reason"]
