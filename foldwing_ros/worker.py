@@ -90,6 +90,7 @@ class ExactWorker:
         self._ctx = mp.get_context("spawn")
         self._proc = None
         self._conn = None
+        self._kill_lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="foldwing-exact", daemon=True)
         self._thread.start()
 
@@ -132,25 +133,33 @@ class ExactWorker:
         self._env_sent = None
 
     def _kill(self) -> None:
-        if self._conn is not None:
+        # stop() calls this when the worker thread outlives its join (it is still in a
+        # call), and that thread calls it too once its call fails: each takes the child
+        # and the pipe under the lock, so only one of them closes them (a second close
+        # of the pipe was EBADF, a traceback at the node's shutdown)
+        with self._kill_lock:
+            proc, self._proc = self._proc, None
+            conn, self._conn = self._conn, None
+        if conn is not None:
             try:
-                self._conn.send(("stop",))
+                conn.send(("stop",))
             except (OSError, BrokenPipeError, ValueError):
                 pass
-        if self._proc is not None:
-            self._proc.join(1.0)
-            if self._proc.is_alive():
-                self._proc.terminate()
-                self._proc.join(1.0)
-            self._proc = None
-        if self._conn is not None:
-            self._conn.close()
-            self._conn = None
+        if proc is not None:
+            proc.join(1.0)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(1.0)
+        if conn is not None:
+            conn.close()
 
     def _call(self, msg):
-        self._conn.send(msg)
+        conn = self._conn
+        if conn is None:                     # stop() took the pipe meanwhile
+            raise EOFError("the exact worker is stopping")
+        conn.send(msg)
         while True:
-            reply = self._conn.recv()
+            reply = conn.recv()
             if reply[0] == "error":
                 raise RuntimeError(reply[1])
             return reply

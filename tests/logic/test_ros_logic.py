@@ -47,6 +47,38 @@ def test_status_mode_arrays_on_demand(env):
     assert st.damping_margin == zeta.min() and st.damping_mode == int(np.argmin(zeta))
 
 
+def test_exact_worker_stop_while_its_thread_also_stops_the_child(env):
+    """stop() kills the child when the worker thread outlives its join (still in a
+    call); that thread's failing call then kills it too.  The two must not both close
+    the pipe: a clean clone's CI saw EBADF from the node's shutdown.  Here the second
+    kill runs inside the first (while it waits for the child to exit): no error, the
+    child and the pipe gone once."""
+    import time
+    from foldwing_ros.worker import ExactWorker
+    got = []
+    w = ExactWorker(lambda res, key: got.append(res), lambda res, key: None, rate=50.0,
+                    flutter_period=1e9)
+    try:
+        w.set_envelope(env)
+        w.request(math.radians(30.0), 10.0)
+        t_end = time.monotonic() + 60
+        while not got and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert got and w._proc is not None
+        proc, conn = w._proc, w._conn
+        join = proc.join
+
+        def join_and_the_other_kill(timeout=None):
+            w._kill()                        # the worker thread's, meanwhile
+            return join(timeout)
+        proc.join = join_and_the_other_kill
+        w._kill()
+        assert w._proc is None and w._conn is None and conn.closed
+        assert not proc.is_alive()
+    finally:
+        w.stop()
+
+
 def test_exact_worker_survives_a_failed_start(env, monkeypatch):
     """A child that cannot be started (spawn fails, e.g. EAGAIN) is a counted error and
     the next job starts one: the worker thread lives on (it used to die on an assert)."""
