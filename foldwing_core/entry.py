@@ -31,13 +31,30 @@ def silence_stdout() -> None:
 def guarded(main: Callable[[Optional[list]], int], argv: Optional[list] = None) -> int:
     """``main(argv)``, its buffered output flushed; a closed stdout ends it with
     :data:`EXIT_BROKEN_PIPE` and Ctrl-C with :data:`EXIT_INTERRUPTED`, both without
-    a traceback or a word (the shell has already shown ``^C``)."""
+    a traceback or a word (the shell has already shown ``^C``).
+
+    A Ctrl-C whose KeyboardInterrupt Python cannot raise, because it came while a
+    callback ran (an import lock's weakref, a finaliser: "Exception ignored in …"),
+    is remembered instead: the command ends with :data:`EXIT_INTERRUPTED` all the
+    same, and nothing is printed (a clean clone's CI saw ``foldwing replay`` finish
+    its work and exit 1 after such a Ctrl-C)."""
+    interrupted = []
+    default_hook = sys.unraisablehook
+
+    def hook(unraisable):
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            interrupted.append(True)
+        else:
+            default_hook(unraisable)
+    sys.unraisablehook = hook
     try:
         code = main(argv)
         sys.stdout.flush()
-        return code
+        return EXIT_INTERRUPTED if interrupted else code
     except BrokenPipeError:
         silence_stdout()
         return EXIT_BROKEN_PIPE
     except KeyboardInterrupt:
         return EXIT_INTERRUPTED
+    finally:
+        sys.unraisablehook = default_hook

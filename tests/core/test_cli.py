@@ -476,3 +476,29 @@ def test_time_budget_error_is_one_line():
         "(time_budget = 0.01; allowed range (0, inf] s)"]
     r = run("modes", "--time-budget", "0")
     assert r.returncode == 2 and "time_budget = 0.0 is out of range" in r.stderr
+
+
+def test_a_ctrl_c_python_could_not_raise_still_ends_with_130(tmp_path):
+    """A Ctrl-C that lands in a callback (an import lock's weakref, a finaliser) is
+    "Exception ignored" by Python and the command ran on: a clean clone's CI saw
+    ``foldwing replay`` finish and exit 1.  entry.guarded remembers it: status 130,
+    nothing on stderr; the interpreter's own hook is back afterwards.  Here a
+    finaliser raises the KeyboardInterrupt, as a signal arriving there would."""
+    script = tmp_path / "cmd.py"
+    script.write_text(
+        "import sys\n"
+        "from foldwing_core import entry\n"
+        "class Finaliser:\n"
+        "    def __del__(self):\n"
+        "        raise KeyboardInterrupt\n"
+        "def main(argv):\n"
+        "    Finaliser()\n"
+        "    print('ran on')\n"
+        "    return 0\n"
+        "hook = sys.unraisablehook\n"
+        "code = entry.guarded(main)\n"
+        "assert sys.unraisablehook is hook\n"
+        "sys.exit(code)\n")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=60)
+    assert (r.returncode, r.stderr, r.stdout) == (130, "", "ran on\n")
