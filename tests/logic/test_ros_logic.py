@@ -47,23 +47,29 @@ def test_status_mode_arrays_on_demand(env):
     assert st.damping_margin == zeta.min() and st.damping_mode == int(np.argmin(zeta))
 
 
+def _ask_one_state(w, env, got, timeout=60.0):
+    """Give the exact worker ``w`` the envelope and one state (ψ = 30°, 10 m/s) and
+    wait until its result is in ``got``."""
+    import time
+    w.set_envelope(env)
+    w.request(math.radians(30.0), 10.0)
+    t_end = time.monotonic() + timeout
+    while not got and time.monotonic() < t_end:
+        time.sleep(0.05)
+
+
 def test_exact_worker_stop_while_its_thread_also_stops_the_child(env):
     """stop() kills the child when the worker thread outlives its join (still in a
     call); that thread's failing call then kills it too.  The two must not both close
     the pipe: a clean clone's CI saw EBADF from the node's shutdown.  Here the second
     kill runs inside the first (while it waits for the child to exit): no error, the
     child and the pipe gone once."""
-    import time
     from foldwing_ros.worker import ExactWorker
     got = []
     w = ExactWorker(lambda res, key: got.append(res), lambda res, key: None, rate=50.0,
                     flutter_period=1e9)
     try:
-        w.set_envelope(env)
-        w.request(math.radians(30.0), 10.0)
-        t_end = time.monotonic() + 60
-        while not got and time.monotonic() < t_end:
-            time.sleep(0.05)
+        _ask_one_state(w, env, got)
         assert got and w._proc is not None
         proc, conn = w._proc, w._conn
         join = proc.join
@@ -105,11 +111,7 @@ def test_exact_worker_survives_a_failed_start(env, monkeypatch):
             return getattr(self._p, name)
     monkeypatch.setattr(w._ctx, "Process", Flaky)
     try:
-        w.set_envelope(env)
-        w.request(math.radians(30.0), 10.0)
-        t_end = time.monotonic() + 60
-        while not got and time.monotonic() < t_end:
-            time.sleep(0.05)
+        _ask_one_state(w, env, got)
         assert got and got[0].converged
         assert w.errors == 1 and "Resource temporarily unavailable" in w.last_error
         assert w._thread.is_alive()
