@@ -531,17 +531,23 @@ def transfer_point(g1, g2, g3, g4, eta, l1, l2, rows, cols, vals, S, D):
     K[3, 4] = -g1
     K[5, 0] = g4
     K[5, 4] = g3
+    return m31_log_f(expm(K * l1), expm(K * l2), eta * eta, rows, cols, vals, S, D)
+
+
+@njit
+def m31_log_f(T1, T2, e2, rows, cols, vals, S, D):
+    """log F of M31 from the segments' transfer matrices T1, T2 (6, 6), ``e2`` =
+    η² (boundary._transfer_log_f at one point): each segment's basis is its
+    initial state, its far end T·s(0).  ``S``, ``D`` scratch; -inf at an exact root."""
     S[:, :] = 0
     for i in range(6):
-        S[i, i] = 1.0                # the basis is the initial state
+        S[i, i] = 1.0
         S[12 + i, 6 + i] = 1.0
-    E1 = expm(K * l1)
-    E2 = expm(K * l2)
-    S[6:12, 0:6] = E1
-    S[18:24, 6:12] = E2
-    functionals(S, eta * eta, rows, cols, vals, D)
+    S[6:12, 0:6] = T1
+    S[18:24, 6:12] = T2
+    functionals(S, e2, rows, cols, vals, D)
     logabs, ph, ok = lu_log_det(D)
-    if not ok:                       # an exact root: log F = -inf
+    if not ok:                       # an exact root: log F = -inf, as numpy's
         return complex(-np.inf, 0.0)
     return logabs + np.log(ph)
 
@@ -733,37 +739,24 @@ def stumpff(x, c):
 
 
 @njit
-def static_point(g1, g3, l1, l2, rows, cols, vals, S, D, c):
-    """log F(0; U) from γ1, γ3 at η = 0 (γ2 = γ4 = 0): each segment's basis is
-    its initial state (identity) and T·s(0) at its far end, T in closed form."""
-    S[:, :] = 0
-    for seg in range(2):
-        y = l1 if seg == 0 else l2
-        stumpff(g3 * y * y, c)
-        r0 = 12 * seg                    # IN0 / OUT0; its far end 6 rows on
-        c0 = 6 * seg
-        for i in range(6):
-            S[r0 + i, c0 + i] = 1.0
-        T = S[r0 + 6:r0 + 12, c0:c0 + 6]
-        fact = 1.0
-        for d in range(4):               # the bending chain y^d/d!
-            for i in range(4 - d):
-                T[i, i + d] = y ** d * (1.0 / fact)
-            fact *= d + 1
-        yc0 = c[0]
-        yc1 = y * c[1]
-        T[4, 4] = yc0
-        T[5, 5] = yc0
-        T[4, 5] = yc1
-        T[5, 4] = g3 * yc1
-        for i in range(4):
-            T[i, 4] = -g1 * (y ** (4 - i) * c[4 - i])
-            T[i, 5] = -g1 * (y ** (5 - i) * c[5 - i])
-    functionals(S, 0j, rows, cols, vals, D)
-    logabs, ph, ok = lu_log_det(D)
-    if not ok:                           # an exact root: log F = -inf, as numpy's
-        return complex(-np.inf, 0.0)
-    return logabs + np.log(ph)
+def static_transfer_point(g1, g3, y, c, T):
+    """T = expm(K* y*) at η = 0 in closed form (spatial.static_transfer at one
+    point); ``c`` (6) scratch for the Stumpff functions."""
+    stumpff(g3 * y * y, c)
+    T[:, :] = 0
+    fact = 1.0
+    for d in range(4):               # the bending chain y^d/d!
+        for i in range(4 - d):
+            T[i, i + d] = y ** d * (1.0 / fact)
+        fact *= d + 1
+    yc1 = y * c[1]
+    T[4, 4] = c[0]
+    T[5, 5] = c[0]
+    T[4, 5] = yc1
+    T[5, 4] = g3 * yc1
+    for i in range(4):
+        T[i, 4] = -g1 * (y ** (4 - i) * c[4 - i])
+        T[i, 5] = -g1 * (y ** (5 - i) * c[5 - i])
 
 
 _STATIC = ("complex128[::1](complex128[::1], complex128[::1], float64, float64,"
@@ -777,7 +770,11 @@ def static(g1, g3, l1, l2, rows, cols, vals):
     out = np.empty(g1.size, np.complex128)
     S = np.empty((24, 12), np.complex128)
     D = np.empty((12, 12), np.complex128)
+    T1 = np.empty((6, 6), np.complex128)
+    T2 = np.empty((6, 6), np.complex128)
     c = np.empty(6, np.complex128)
     for m in range(g1.size):
-        out[m] = static_point(g1[m], g3[m], l1, l2, rows, cols, vals, S, D, c)
+        static_transfer_point(g1[m], g3[m], l1, c, T1)
+        static_transfer_point(g1[m], g3[m], l2, c, T2)
+        out[m] = m31_log_f(T1, T2, 0j, rows, cols, vals, S, D)
     return out
