@@ -188,7 +188,7 @@ def static_characteristic(wing: Wing, U) -> np.ndarray:
     (a scan and its refinement must agree on signs)."""
     U = np.atleast_1d(np.asarray(U, dtype=float))
     eta = np.zeros(U.shape, complex)
-    g1, _, g3, _ = spatial.gammas_direct(wing, "steady", eta, U)   # γ2 = γ4 = 0 at η = 0
+    g1, g3 = _static_gammas(wing, U)
     L = wing.span
     if kernel.available():           # the same steps per speed, compiled
         g1, g3 = np.broadcast_arrays(g1, g3)
@@ -196,6 +196,20 @@ def static_characteristic(wing: Wing, U) -> np.ndarray:
                              wing.l2 / L).reshape(U.shape)
     T = spatial.static_transfer(g1, g3, [wing.l1 / L, wing.l2 / L])
     return _transfer_log_f(wing, eta, T[:, 0], T[:, 1])
+
+
+def _static_gammas(wing: Wing, U):
+    """γ1 and γ3 at η = 0 (γ2 = γ4 = 0 there) at each speed of ``U`` (m/s): the
+    column of 1 in G(U∞) = G(1)·U^d (spatial.gamma_polynomials' monomials), as
+    one speed or many alike; ~40 µs less than term by term (spatial.gammas_direct)
+    at each of a Brent refinement's speeds."""
+    mono = spatial._gamma_monomials(wing, check_model("steady"))
+    if mono is None:
+        g1, _, g3, _ = spatial.gammas_direct(wing, "steady", np.zeros(U.shape, complex), U)
+        return g1, g3
+    G1, deg = mono
+    power = (np.ones_like(U), U, U * U)
+    return (G1[0, 0] * power[deg[0, 0]] + 0j, G1[2, 0] * power[deg[2, 0]] + 0j)
 
 
 def _transfer_log_f(wing: Wing, eta, T1, T2) -> np.ndarray:

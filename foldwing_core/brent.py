@@ -18,8 +18,11 @@ _EPS = 2.220446049250313e-16
 
 
 def brentq(f, a: float, b: float, xtol: float = 2e-12, rtol: float = 4 * _EPS,
-           maxiter: int = 100) -> float:
+           maxiter: int = 100, fa: float | None = None, fb: float | None = None) -> float:
     """A root of the continuous f in [a, b], f(a)·f(b) ≤ 0, to |Δx| ≤ xtol + rtol·|x|.
+
+    ``fa``, ``fb``: f(a) and f(b) if the caller has them already (a scan's
+    bracket), so that they are not evaluated again; the same iterations follow.
 
     Each iteration keeps a bracket [b, c] with the best estimate b, and takes
     inverse quadratic interpolation through the last three points (the secant
@@ -27,7 +30,8 @@ def brentq(f, a: float, b: float, xtol: float = 2e-12, rtol: float = 4 * _EPS,
     enough; otherwise bisection.  So it never does worse than bisection and
     converges superlinearly on smooth f.
     """
-    fa, fb = f(a), f(b)
+    fa = f(a) if fa is None else fa
+    fb = f(b) if fb is None else fb
     if fa == 0:
         return a
     if fb == 0:

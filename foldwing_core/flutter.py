@@ -215,10 +215,12 @@ def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
         return float("nan")
     i = idx[0]
 
-    def g(u):
-        v = static_characteristic(wing, u)[0]
+    def g(u, v=None):
+        v = static_characteristic(wing, u)[0] if v is None else v
         return math.cos(v.imag) * math.exp(max(min(v.real - f[i].real, 600), -600))
-    return brentq(g, us[i], us[i + 1], xtol=1e-12 * us[i + 1], rtol=1e-14)
+    # the scan's ends are g's own values there (F per speed, to the last bit)
+    return brentq(g, us[i], us[i + 1], xtol=1e-12 * us[i + 1], rtol=1e-14,
+                  fa=g(us[i], f[i]), fb=g(us[i + 1], f[i + 1]))
 
 
 def _is_real(e) -> bool:
@@ -340,7 +342,9 @@ def _refine_crossing(wing, aero, Ua, ea, Ub, eb, rising: bool, atol: float, rows
     clean = (ea.real < 0) if rising else (ea.real > 0)       # Brent needs only the sign
     if clean and not model.undamped:
         try:
-            U = brentq(lambda u: eta_at(u)[0].real, lo, hi, xtol=RTOL * 0.1 * hi, rtol=1e-12)
+            # Re η at the ends is the tracked roots' (eta_at there is Newton from them)
+            U = brentq(lambda u: eta_at(u)[0].real, lo, hi, xtol=RTOL * 0.1 * hi, rtol=1e-12,
+                       fa=ea.real, fb=eb.real)
             e, c = eta_at(U)
             return U, e, c
         except ValueError:

@@ -2,7 +2,9 @@
 use only, so that ``import foldwing_core`` does not pay numba's import.
 
 Module-level functions, not closures: numba's disk cache keys a closure by
-its captured values, which differ in every process (a cache miss each time).
+its captured values, which for a function or an array differ in every
+process (a cache miss each time).  The one closure, :func:`trial`, captures a
+string on purpose: the digest of the tracker's rules that it calls.
 """
 import math
 
@@ -778,3 +780,74 @@ def static(g1, g3, l1, l2, rows, cols, vals):
         static_transfer_point(g1[m], g3[m], l2, c, T2)
         out[m] = m31_log_f(T1, T2, 0j, rows, cols, vals, S, D)
     return out
+
+
+# --------------------------------------------------------------------------- the tracker's rules
+# loci._gaps, loci._judge, loci._extrapolate and modes._near_root are plain
+# Python loops over a few modes: the numpy path runs them as they are, and
+# they are compiled here (kernel.rule), each cached on disk next to its own
+# module, so that an edit there recompiles it.
+RULES = {}
+
+
+def rule(fn):
+    """``fn`` compiled (once per process; numba's disk cache beside ``fn``'s module)."""
+    out = RULES.get(fn)
+    if out is None:
+        out = RULES[fn] = njit(fn)
+    return out
+
+
+from .loci import _gaps as _gaps_py, _judge as _judge_py  # noqa: E402
+from .modes import _near_root as _near_root_py  # noqa: E402
+_gaps, _judge, _near_root = rule(_gaps_py), rule(_judge_py), rule(_near_root_py)
+
+
+def _source_stamp(*fns):
+    """A digest of the rules' source: :func:`trial` is cached with jit.py's
+    stamp only, so it closes over this one to be recompiled when a rule it
+    calls is edited in its own module."""
+    import hashlib
+    import inspect
+    h = hashlib.sha256()
+    for fn in fns:
+        try:
+            h.update(inspect.getsource(fn).encode())
+        except (OSError, TypeError):         # no source file: the bytecode
+            h.update(fn.__code__.co_code + repr(fn.__code__.co_consts).encode())
+    return h.hexdigest()
+
+
+_TRIAL = ("boolean[::1](float64[:, ::1], float64, complex128[::1], boolean[::1],"
+          " complex128[::1], boolean[::1], complex128[:, ::1], complex128[::1],"
+          " complex128[::1], boolean[::1], boolean, complex128[:, ::1], float64, int64,"
+          " float64, boolean, float64, int64[::1], int64[::1], float64[::1], float64,"
+          " float64, float64, complex128[::1])")
+
+
+def _make_trial(stamp):
+    def trial(G, factor, starts, solved, z, conv, sig, pred, z_cur, live, strict, sig_prev,
+              tol, maxiter, atol, squared, floor, rows, cols, vals, l1, l2, gap_min, probe):
+        """loci.Tracker._try in one call, step for step: Newton (:func:`newton`)
+        from ``starts`` for the ``solved`` modes into ``z`` and ``conv``, their
+        signatures (modes._near_root) into ``sig``, then the judgement
+        (loci._judge) of every mode; returns ``ok``.  The Python between
+        those calls was ~50 µs of a ~150 µs trial step."""
+        if len(stamp) == 0:              # never: the stamp is here to key the cache
+            return np.zeros(0, np.bool_)
+        idx = np.nonzero(solved)[0]
+        e0 = np.empty(idx.size, np.complex128)
+        for j in range(idx.size):
+            e0[j] = starts[idx[j]]
+        e, c, _, _, D, S = newton(G, factor, e0, tol, maxiter, atol, squared, floor,
+                                  rows, cols, vals, l1, l2, gap_min)
+        q = _near_root(D, S, probe)
+        for j in range(idx.size):
+            z[idx[j]] = e[j]
+            conv[idx[j]] = c[j]
+            sig[idx[j]] = q[j]
+        return _judge(z, conv, pred, z_cur, live, _gaps(pred), strict, sig, sig_prev, solved)
+    return numba.njit(_TRIAL, cache=True, nogil=True, error_model="numpy")(trial)
+
+
+trial = _make_trial(_source_stamp(_gaps_py, _judge_py, _near_root_py))

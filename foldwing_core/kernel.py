@@ -7,7 +7,8 @@ Theodorsen function), written per point for numba: the numpy path spends
 ~1 ms per call on the fixed cost of ~150 numpy calls, for a handful of η,
 where the arithmetic is a few microseconds per point.  The tests compare the
 two to 1e-12 (tests/core/test_kernel.py).  The tracker's per-step rules
-(:func:`rule`) are the other compiled part: the same source on both paths.
+(:func:`rule`) are the other compiled part: the same source on both paths;
+:func:`trial` runs a continuation step's Newton, signatures and rules in one call.
 
 numba is imported on first use, not with the package (its import alone is
 ~0.5 s), and is optional: without it, or with ``FOLDWING_KERNEL=numpy`` in the
@@ -26,7 +27,7 @@ import numpy as np
 from . import threads
 
 __all__ = ["available", "evaluate", "loaded", "newton", "numpy_path", "rule", "sparse",
-           "static", "theodorsen", "transfer", "warm"]
+           "static", "theodorsen", "transfer", "trial", "warm"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -57,17 +58,19 @@ def warm() -> bool:
     :func:`available` (False: nothing to load)."""
     if not available():
         return False
-    from .loci import loci
+    from .loci import loci, root_gaps
     from .presets import duke
     loci(duke(), "unsteady", [0.0, 1.0], 2)
+    root_gaps(np.array([1j]))            # the one rule a locus may not call from Python
     return True
 
 
 def loaded() -> bool:
     """True if the compiled kernel and the tracker's rules are already in this
     process (:func:`warm`): its first solver call loads nothing.  Loads nothing itself."""
-    return (not _numpy_only and _compiled.cache_info().currsize > 0
-            and _compiled() is not None and bool(_RULES))
+    if _numpy_only or _compiled.cache_info().currsize == 0 or _compiled() is None:
+        return False
+    return bool(_CALLED) and all(_compiled().rule(fn).signatures for fn in _CALLED)
 
 
 @contextlib.contextmanager
@@ -84,7 +87,8 @@ def numpy_path():
         _numpy_only = before
 
 
-_RULES = {}
+#: the rules called from Python (the others run only inside jit.trial)
+_CALLED = set()
 
 
 def rule(fn):
@@ -93,13 +97,11 @@ def rule(fn):
     numba compiles).  Compiled lazily and cached on disk next to ``fn``'s own
     module, so an edit of that module recompiles it (a function compiled into
     one in jit.py would keep a stale copy: numba's cache checks only the
-    caller's file)."""
+    caller's file; jit.trial, which calls some, is keyed to their source)."""
     if not available():
         return fn
-    out = _RULES.get(fn)
-    if out is None:
-        out = _RULES[fn] = _compiled().njit(fn)
-    return out
+    _CALLED.add(fn)
+    return _compiled().rule(fn)
 
 
 def sparse(R: np.ndarray):
@@ -136,6 +138,19 @@ def static(g1, g3, R_sparse, l1, l2) -> np.ndarray:
     rows, cols, vals = R_sparse
     return _compiled().static(_exact(g1, np.complex128), _exact(g3, np.complex128),
                               float(l1), float(l2), rows, cols, vals)
+
+
+def trial(G, factor, starts, solved, z, conv, sig, pred, z_cur, live, strict, sig_prev,
+          tol, maxiter, atol, squared, floor, R_sparse, l1, l2, gap_min, probe):
+    """loci.Tracker._try's Newton, signatures and judgement compiled, in one call:
+    fills ``z``, ``conv`` and ``sig`` of the ``solved`` modes (Newton from
+    ``starts``) and returns ``ok`` per mode; the arguments as for :func:`newton`
+    and loci._judge, ``probe`` modes._PROBE."""
+    rows, cols, vals = R_sparse
+    return _compiled().trial(_exact(G, np.float64), float(factor or 0.0), starts, solved, z,
+                             conv, sig, pred, z_cur, live, bool(strict), sig_prev, float(tol),
+                             int(maxiter), float(atol), bool(squared), float(floor), rows,
+                             cols, vals, float(l1), float(l2), float(gap_min), probe)
 
 
 def theodorsen(z) -> np.ndarray:

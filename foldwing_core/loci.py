@@ -19,14 +19,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import kernel
+from . import budget, kernel
 from .aero import AeroModel, check_model
-from .boundary import static_characteristic
+from .boundary import characteristic_and_basis, kernel_args, static_characteristic
 from .brent import brentq
 from .budget import SolverTimeout, budgeted
-from .modes import signature_near_root, end_states
+from .modes import _PROBE, signature_near_root
 from .params import MAX_SPEED, Wing, check_wing, grid, real, short
-from .solve import (SolverError, check_n, newton, eigenvalues, quiet, refine_many,
+from .solve import (TOL, SolverError, check_n, newton, eigenvalues, quiet, refine_many,
                     still_air_roots)
 from .threads import one_blas_thread
 
@@ -220,6 +220,15 @@ def upper_root(z, squared):
     return np.where(real, np.abs(eta.real) + 1j * np.abs(eta.imag), eta)
 
 
+def _signatures(wing, aero, U, eta):
+    """The end-state signatures (n, 24) of the roots ``eta`` (rad/s) at ``U`` (m/s):
+    modes.signature_near_root of the basis there, as after a Newton step
+    (modes.end_states, the numpy path and an SVD, took 0.6 ms for four roots
+    where this takes 0.09 ms, compiled)."""
+    _, D, S = characteristic_and_basis(wing, aero, np.atleast_1d(eta), U)
+    return signature_near_root(D, S)
+
+
 def static_root(wing, Ua, Ub):
     """U in (Ua, Ub] with F(0; U) = 0 (a real root through η = 0), or None.
     F(0; U) is the same for every model, the steady one's (model.md §7)."""
@@ -227,10 +236,10 @@ def static_root(wing, Ua, Ub):
     if np.cos(f[0].imag) * np.cos(f[1].imag) >= 0:
         return None
 
-    def g(u):
-        v = static_characteristic(wing, u)[0]
+    def g(u, v=None):
+        v = static_characteristic(wing, u)[0] if v is None else v
         return math.cos(v.imag) * math.exp(max(min(v.real - f[0].real, 600.0), -600.0))
-    return brentq(g, Ua, Ub, xtol=1e-12 * Ub, rtol=1e-14)
+    return brentq(g, Ua, Ub, xtol=1e-12 * Ub, rtol=1e-14, fa=g(Ua, f[0]), fb=g(Ub, f[1]))
 
 
 @dataclass
@@ -248,7 +257,7 @@ class Tracker:
     aero: AeroModel
     U: float
     z: np.ndarray
-    sig: np.ndarray                  # (n, 24) end-state signatures (modes.end_states)
+    sig: np.ndarray                  # (n, 24) end-state signatures (_signatures)
     U_prev: float | None = None
     z_prev: np.ndarray | None = None
     U_prev2: float | None = None
@@ -277,7 +286,7 @@ class Tracker:
         aero = check_model(aero)
         omega = still_air_roots(wing, aero, n)
         eta = 1j * omega
-        sig = np.ascontiguousarray(end_states(wing, aero, 0.0, eta)[0])
+        sig = _signatures(wing, aero, 0.0, eta)
         z = -(omega ** 2) + 0j if aero.undamped else eta
         return cls(wing, aero, 0.0, z, sig, converged=np.ones(n, bool),
                    z0_scale=float(abs(z[0])))
@@ -312,16 +321,24 @@ class Tracker:
         else:
             solved = ~base[2] & live
             z, conv, sig = base[0].copy(), base[1].copy(), base[3].copy()
-        idx = np.nonzero(solved)[0]
         atol = 1e-10 * abs(self.z0_scale)
-        e, c, _, _, D, S = newton(self.wing, self.aero, U, starts[idx],
-                                   maxiter=NEWTON_ITER, atol=atol, squared=self.squared,
-                                   floor=max(1e-3, 1e-6 * self.z0_scale))
-        z[idx], conv[idx] = e, c
-        # the signature from the last Newton evaluation, within one step of the root
-        sig[idx] = signature_near_root(D, S)
-        ok = kernel.rule(_judge)(z, conv, pred, self.z, live, root_gaps(pred), strict,
-                                 sig, self.sig, solved)
+        floor = max(1e-3, 1e-6 * self.z0_scale)
+        if kernel.available():
+            # the same steps in one compiled call (jit.trial)
+            budget.check()
+            G, factor, rest = kernel_args(self.wing, self.aero, U)
+            ok = kernel.trial(G, factor, starts, solved, z, conv, sig, pred, self.z, live,
+                              strict, self.sig, TOL, NEWTON_ITER, atol, self.squared, floor,
+                              *rest, _PROBE)
+        else:
+            idx = np.nonzero(solved)[0]
+            e, c, _, _, D, S = newton(self.wing, self.aero, U, starts[idx], TOL, NEWTON_ITER,
+                                      atol, self.squared, floor)
+            z[idx], conv[idx] = e, c
+            # the signature from the last Newton evaluation, within one step of the root
+            sig[idx] = signature_near_root(D, S)
+            ok = _judge(z, conv, pred, self.z, live, root_gaps(pred), strict, sig, self.sig,
+                        solved)
         z[~live] = complex("nan")
         return z, conv, ok, sig
 
@@ -331,6 +348,15 @@ class Tracker:
         σ ± iω; then the other way.  The accepted modes are kept."""
         bad = np.nonzero(~trial[2])[0]
         gaps = root_gaps(pred)
+        # a restart begins within 0.05 gaps of the prediction and is accepted
+        # within one: where every failed mode converged to a root farther than
+        # that, it must find another root that Newton from the prediction
+        # itself missed, and it seldom does (measured over a third of
+        # bench_domain: 9 of 6870 such splits succeeded, against 13008 of
+        # 16686 others).  The step is halved instead, as after a failed split
+        z, conv = trial[0], trial[1]
+        if all(conv[k] and abs(z[k] - pred[k]) > gaps[k] for k in bad):
+            return None
         # collisions are on the real axis (of η; of s for the steady model)
         # first, where a real-axis restart would only find the untracked
         # real roots again
@@ -413,8 +439,7 @@ class Tracker:
             z[k] = c
             taken.append(c)
             free.pop(i)
-        eta = np.sqrt(z) if self.squared else z
-        sig = np.ascontiguousarray(end_states(self.wing, self.aero, U, eta)[0])
+        sig = _signatures(self.wing, self.aero, U, np.sqrt(z) if self.squared else z)
         return z, np.ones(len(z), bool), np.ones(len(z), bool), sig
 
     def advance(self, U_target: float, h_max: float):

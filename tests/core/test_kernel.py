@@ -101,6 +101,55 @@ def test_compiled_newton_takes_the_numpy_newtons_steps(aero, monkeypatch):
             assert (np.abs(np.einsum("ni,ni->n", a.conj(), b)) > 1 - 1e-6).all()
 
 
+@pytest.mark.parametrize("aero", MODELS)
+def test_compiled_trial_step_takes_the_python_steps(aero, monkeypatch):
+    """Tracker._try in one compiled call (jit.trial) against the same steps in
+    Python on the numpy path: the same decisions (ok, converged) for every
+    mode, roots to 1e-11, signatures to the ~1e-6 of one inverse iteration;
+    for a plain step, a restart off a collision (strict False, from a base)
+    and with a mode that exited.  Not vacuous: some trials are rejected."""
+    L = importlib.import_module("foldwing_core.loci")
+    seen = set()
+    for wing in WINGS[:3]:
+        tr = L.Tracker.from_still_air(wing, aero, 4)
+        for U in (8.0, 20.0, 33.0):
+            tr.advance(U, 2.0)
+            for h in (0.5, 6.0):
+                pred = tr._predict(U + h)
+                starts = pred * (1 + 0.03j)
+                calls = [dict(), dict(starts=starts, strict=False)]
+                base = tr._try(U + h, pred)
+                base = (base[0], base[1], base[2] & (np.arange(4) != 1), base[3])
+                calls.append(dict(starts=starts, strict=False, base=base))
+                for kw in calls:
+                    for exits in ({}, {2: U}):
+                        tr.exits = dict(exits)
+                        ours = tr._try(U + h, pred, **kw)
+                        with monkeypatch.context() as m:
+                            m.setattr(kernel, "available", lambda: False)
+                            ref = tr._try(U + h, pred, **kw)
+                        tr.exits = {}
+                        assert np.array_equal(ours[1], ref[1]) and np.array_equal(ours[2], ref[2])
+                        live = np.isfinite(ref[0])
+                        assert np.array_equal(np.isfinite(ours[0]), live)
+                        assert np.abs(ours[0][live] / ref[0][live] - 1).max() < 1e-11
+                        mac = np.abs(np.einsum("ni,ni->n", ours[3].conj(), ref[3]))
+                        assert (mac[live] > 1 - 1e-6).all()
+                        seen.add(bool(ref[2].all()))
+    assert seen == {True, False}
+
+
+def test_compiled_trial_step_is_keyed_to_the_rules_source():
+    """jit.trial calls rules from loci.py and modes.py, but numba's cache checks
+    only jit.py's stamp: it closes over a digest of the rules' source, which
+    keys its cache entry, so that editing a rule recompiles it."""
+    jit = kernel._compiled()
+    L = importlib.import_module("foldwing_core.loci")
+    cells = [c.cell_contents for c in jit.trial.py_func.__closure__]
+    assert cells == [jit._source_stamp(L._gaps, L._judge, modes._near_root)]
+    assert jit._source_stamp(L._gaps, L._judge) != cells[0]
+
+
 def test_compiled_newton_falls_back_at_a_confluence():
     """A start at η = 0 (λ̂ = 0: no exponential basis) is evaluated through the
     transfer-matrix callback inside the compiled loop: finite, converged like numpy's."""
