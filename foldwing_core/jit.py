@@ -800,7 +800,13 @@ def rule(fn):
 
 from .loci import _gaps as _gaps_py, _judge as _judge_py  # noqa: E402
 from .modes import _near_root as _near_root_py  # noqa: E402
-_gaps, _judge, _near_root = rule(_gaps_py), rule(_judge_py), rule(_near_root_py)
+# trial's own copies, not the cached dispatchers that Python calls (rule): they
+# are compiled only into trial, whose cache holds them.  Sharing a dispatcher
+# cached beside another module broke: once trial had been compiled against a
+# rule loaded from its cache and the rule was recompiled later, every next
+# process failed in that rule ("NRT_adapt_ndarray_to_python: descr is NULL")
+_gaps, _judge, _near_root = (numba.njit(nogil=True, error_model="numpy")(fn)
+                             for fn in (_gaps_py, _judge_py, _near_root_py))
 
 
 def _source_stamp(*fns):

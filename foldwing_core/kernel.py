@@ -162,6 +162,9 @@ def theodorsen(z) -> np.ndarray:
 def _exact(a, dtype):
     """``a`` as the kernel's one signature has it: C-contiguous, writable (a
     read-only array is another numba type, and would cost a compile)."""
+    if type(a) is np.ndarray and a.dtype == dtype and a.flags.c_contiguous:
+        # as it mostly is (G read-only): np.require costs ~4 µs, this ~0.3
+        return a if a.flags.writeable else a.copy()
     return np.require(a, dtype, ("C", "W"))
 
 

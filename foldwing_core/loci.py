@@ -314,7 +314,8 @@ class Tracker:
         10, the steady locus at ψ = 55° ran past 20 s)."""
         starts = pred if starts is None else starts
         live = np.ones(len(pred), bool)
-        live[list(self.exits)] = False
+        if self.exits:
+            live[list(self.exits)] = False
         if base is None:
             solved = live
             z, conv, sig = pred.copy(), ~live, self.sig.copy()
@@ -339,7 +340,8 @@ class Tracker:
             sig[idx] = signature_near_root(D, S)
             ok = _judge(z, conv, pred, self.z, live, root_gaps(pred), strict, sig, self.sig,
                         solved)
-        z[~live] = complex("nan")
+        if self.exits:
+            z[~live] = complex("nan")
         return z, conv, ok, sig
 
     def _split(self, U, pred, trial):
@@ -470,17 +472,20 @@ class Tracker:
                 pred = self._predict(U)
                 exited = self._exit(U, pred)
                 trial = self._try(U, pred)
-                if not trial[2][held].all():
+                accepted = trial[2][held].all()
+                if not accepted:
                     trial = self._split(U, pred, trial) or trial
-                if trial[2][held].all() or step <= h_min:
+                    accepted = trial[2][held].all()
+                if accepted or step <= h_min:
                     break
                 for k in exited:             # retry the shorter step with them live
                     del self.exits[k]
                 h = 0.5 * step
                 self.halvings += 1
-            if not trial[2][held].all():
+            if not accepted:
                 if reseeds < RESEEDS_MAX and self.reseeds < RESEEDS_TOTAL:
                     trial = self._reseed(U, pred, trial) or trial
+                    accepted = trial[2][held].all()
                     self.reseeds += 1
                 reseeds += 1
             z, conv, ok, sig = trial
@@ -488,7 +493,7 @@ class Tracker:
             self.U_prev, self.z_prev = self.U, self.z
             self.U, self.z, self.sig, self.converged = U, z, sig, conv & ok
             self.steps += 1
-            if not ok[held].all():
+            if not accepted:
                 h = h_max / 16
             elif step >= h:                  # a full step grows the next; one cut to land does not
                 h = min(2.0 * h, h_max)

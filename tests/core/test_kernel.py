@@ -148,6 +148,12 @@ def test_compiled_trial_step_is_keyed_to_the_rules_source():
     cells = [c.cell_contents for c in jit.trial.py_func.__closure__]
     assert cells == [jit._source_stamp(L._gaps, L._judge, modes._near_root)]
     assert jit._source_stamp(L._gaps, L._judge) != cells[0]
+    # its rules are its own copies, uncached: not the dispatchers Python calls,
+    # which are cached beside their module and recompiled when it changes
+    for mine, fn in ((jit._gaps, L._gaps), (jit._judge, L._judge),
+                     (jit._near_root, modes._near_root)):
+        assert mine.py_func is fn and mine is not kernel.rule(fn)
+        assert type(mine._cache).__name__ == "NullCache"
 
 
 def test_compiled_newton_falls_back_at_a_confluence():
