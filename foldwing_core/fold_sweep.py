@@ -145,10 +145,17 @@ class Sweep:
         if self._pool is None:
             return
         procs = list((self._pool._processes or {}).values())
+        manager = getattr(self._pool, "_executor_manager_thread", None)
         self._pool.shutdown(wait=False, cancel_futures=True)
         for proc in procs:
             if proc.is_alive():
                 proc.terminate()
+        # the pool's manager thread closes its wake-up pipe as it ends, and
+        # concurrent.futures' exit hook writes to that pipe unlocked: a process
+        # that exited meanwhile printed a traceback (EBADF; the node at a
+        # Ctrl-C during its build).  With the workers gone it ends at once
+        if manager is not None:
+            manager.join(2.0)
 
 
 @one_blas_thread

@@ -189,3 +189,24 @@ def test_a_sweep_stops_at_its_first_error(monkeypatch):
         flutter_boundary(presets.duke(), "unsteady", [0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.2],
                          processes=2)
     assert time.monotonic() - t0 < 2.5
+
+
+def test_a_cancelled_sweep_leaves_no_pool_thread_for_the_exit_hook():
+    """Sweep.cancel terminates its workers and waits for the pool's manager
+    thread: concurrent.futures' exit hook writes, unlocked, to that thread's
+    wake-up pipe, which the thread closes as it ends (a Ctrl-C at the node's
+    build printed EBADF from the hook).  Cancelled mid-run: the workers and the
+    thread are gone when cancel() returns."""
+    from foldwing_core.fold_sweep import Sweep
+    import time
+    sw = Sweep(presets.duke(), "unsteady", np.radians(np.arange(0.0, 90.0, 2.0)), u_max=60.0,
+               processes=2, mp_context="spawn")
+    procs = list(sw._pool._processes.values())
+    manager = sw._pool._executor_manager_thread
+    t_end = time.monotonic() + 60
+    while sw.done == 0 and time.monotonic() < t_end:     # the workers are computing
+        time.sleep(0.02)
+    assert 0 < sw.done < sw.total
+    sw.cancel()
+    assert not manager.is_alive()
+    assert not any(p.is_alive() for p in procs)
