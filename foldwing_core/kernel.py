@@ -97,7 +97,7 @@ def rule(fn):
     numba compiles).  Compiled lazily and cached on disk next to ``fn``'s own
     module, so an edit of that module recompiles it (a function compiled into
     one in jit.py would keep a stale copy: numba's cache checks only the
-    caller's file; jit.trial, which calls some, is keyed to their source)."""
+    caller's file; jit.trial calls its own copies, keyed to their source)."""
     if not available():
         return fn
     _CALLED.add(fn)
