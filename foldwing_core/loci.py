@@ -222,9 +222,8 @@ def upper_root(z, squared):
 
 def _signatures(wing, aero, U, eta):
     """The end-state signatures (n, 24) of the roots ``eta`` (rad/s) at ``U`` (m/s):
-    modes.signature_near_root of the basis there, as after a Newton step
-    (modes.end_states, the numpy path and an SVD, took 0.6 ms for four roots
-    where this takes 0.09 ms, compiled)."""
+    modes.signature_near_root of the basis there, as after a Newton step (the
+    numpy path's basis and an SVD took 0.6 ms for four roots, this 0.09 ms)."""
     _, D, S = characteristic_and_basis(wing, aero, np.atleast_1d(eta), U)
     return signature_near_root(D, S)
 

@@ -14,7 +14,7 @@ from .boundary import boundary_matrix
 from .params import MAX_POINTS, MAX_SPEED, Wing, check_wing, grid, integer, real, short
 from .threads import one_blas_thread
 
-__all__ = ["ModeShape", "mode_shape", "end_states"]
+__all__ = ["ModeShape", "mode_shape"]
 
 
 @dataclass(frozen=True)
@@ -55,24 +55,6 @@ def _evaluate(lam, vec, ell, C, y_star, order=0):
     A = ex @ (C * v[:, 0])
     B = ex @ (C * v[:, 1])
     return A, B
-
-
-def end_states(wing: Wing, aero: str, U: float, eta):
-    """The 24 scaled end states of the null solution at each ``eta`` (a
-    basis-free mode signature, used for tracking by correlation), unit norm,
-    and the residual σ_min/σ_max.  Vectorised: returns arrays (N, 24), (N,)."""
-    D, p = boundary_matrix(wing, aero, np.atleast_1d(eta), U)
-    return _signature(D, p["S"])
-
-
-def _signature(D, S):
-    _, s, vh = np.linalg.svd(D)
-    return _unit(S, vh[:, -1, :].conj()), s[:, -1] / s[:, 0]
-
-
-def _unit(S, C):
-    q = np.einsum("nij,nj->ni", S, C)                          # S·C, C the null vector
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 #: a fixed generic right-hand side: it has no special relation to any D's
