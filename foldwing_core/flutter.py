@@ -214,13 +214,7 @@ def divergence_speed(wing: Wing, u_max: float, n_scan: int = 120) -> float:
     if len(idx) == 0:
         return float("nan")
     i = idx[0]
-
-    def g(u, v=None):
-        v = static_characteristic(wing, u)[0] if v is None else v
-        return math.cos(v.imag) * math.exp(max(min(v.real - f[i].real, 600), -600))
-    # the scan's ends are g's own values there (F per speed, to the last bit)
-    return brentq(g, us[i], us[i + 1], xtol=1e-12 * us[i + 1], rtol=1e-14,
-                  fa=g(us[i], f[i]), fb=g(us[i + 1], f[i + 1]))
+    return static_root(wing, us[i], us[i + 1], f[i:i + 2])
 
 
 def _is_real(e) -> bool:

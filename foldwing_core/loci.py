@@ -228,10 +228,13 @@ def _signatures(wing, aero, U, eta):
     return signature_near_root(D, S)
 
 
-def static_root(wing, Ua, Ub):
+def static_root(wing, Ua, Ub, f=None):
     """U in (Ua, Ub] with F(0; U) = 0 (a real root through η = 0), or None.
-    F(0; U) is the same for every model, the steady one's (model.md §7)."""
-    f = static_characteristic(wing, np.array([Ua, Ub]))
+    F(0; U) is the same for every model, the steady one's (model.md §7).
+    ``f``: log F(0; U) at Ua and Ub if the caller has them (a scan's bracket:
+    one speed alone gets the bits it gets in an array, so Brent starts from them)."""
+    if f is None:
+        f = static_characteristic(wing, np.array([Ua, Ub]))
     if np.cos(f[0].imag) * np.cos(f[1].imag) >= 0:
         return None
 
